@@ -1,0 +1,3 @@
+"""estimators package."""
+
+__all__: list[str] = []

@@ -1,0 +1,3 @@
+"""mission package."""
+
+__all__: list[str] = []

@@ -1,0 +1,3 @@
+"""planner package."""
+
+__all__: list[str] = []

@@ -1,0 +1,3 @@
+"""policy package."""
+
+__all__: list[str] = []

@@ -1,0 +1,15 @@
+"""Simulation side: the fire world model, scenarios, JSBSim vehicles, autopilots, MAVLink
+endpoints, camera model and referee. Importing this package does not import JSBSim."""
+
+from .scenario import Scenario, ScenarioError, load_scenario, shipped_scenarios
+from .world import DropFootprint, FireWorld, WorldSnapshot
+
+__all__ = [
+    "Scenario",
+    "ScenarioError",
+    "load_scenario",
+    "shipped_scenarios",
+    "FireWorld",
+    "DropFootprint",
+    "WorldSnapshot",
+]
