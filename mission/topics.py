@@ -1,0 +1,131 @@
+"""Names and payload shapes of everything the ground station publishes and records.
+
+One module so the Zenoh bus, the MCAP recorder, ``mission.listen``, ``mission.analyze`` and
+``mission.replay`` cannot drift apart. Payloads are JSON objects (``allow_nan=False``); every
+one carries ``t`` = sim time in seconds. Positions are ENU metres from the scenario home
+(``e_m``, ``n_m``, ``u_m``), lat/lon only where named ``lat_deg``/``lon_deg``.
+
+Zenoh key                         MCAP topic                   payload (fields)
+--------------------------------  ---------------------------  ---------------------------------------------
+firefight/vehicle/<sysid>/state   /vehicle/<sysid>/state       VEHICLE_STATE
+(none)                            /vehicle/<sysid>/location    foxglove.LocationFix (see LOCATION_FIX_SCHEMA)
+firefight/tracks                  /tracks                      TRACKS
+firefight/decision                /decision                    DECISION
+firefight/tasks/<sysid>           /tasks/<sysid>               TASK
+firefight/summary                 /summary                     SUMMARY
+firefight/truth/fires             /truth/fires                 TRUTH_FIRES   (referee, SITL only)
+firefight/truth/events            /truth/events                TRUTH_EVENT   (referee, SITL only)
+(none)                            /mavlink/in/<sysid>          MAVLINK_RECORD (vehicle -> ground station)
+(none)                            /mavlink/out/<sysid>         MAVLINK_RECORD (ground station -> vehicle)
+
+VEHICLE_STATE: t, sysid, kind ("scout"|"tanker"), mode (ArduPilot mode name), custom_mode, armed,
+    lat_deg, lon_deg, alt_amsl_m, e_m, n_m, u_m, ve_m_s, vn_m_s, vu_m_s, heading_deg,
+    battery_pct, mission_seq, mission_count, landed (bool), link_ok (bool)
+TRACKS: t, tracks: [ {id, e_m, n_m, ve_m_s, vn_m_s, cov_en_m2 [4, row-major 2x2], r, u, theta_rad,
+    intensity_kw_m, confirmed, hits, last_seen_t} ]
+DECISION: t, scout (sysid), action ("explore"|"exploit"), track_id (int|null), policy (str),
+    q_values ([float]|null), n_options, tanker (sysid|null), t_ub_s (float|null), teb ([float]),
+    guarantee (float|null), n_points, cut_reason (str|null), latency_ms
+TASK: t, tanker, task_id, status ("planned"|"uploaded"|"flying"|"drop"|"done"|"aborted"),
+    points: [ {e_m, n_m, track_ids, arrival_bound_s, teb} ], t_ub_s, guarantee, dispatched_t,
+    plus for "drop": drop_e_m, drop_n_m, heading_deg; for "done": service_time_s
+SUMMARY: t, scenario, policy, seed, time_to_find_all_s, time_to_extinguish_all_s, discounted_reward,
+    sorties, drops, t_ub_coverage, drop_accuracy, decision_latency_p50_ms, decision_latency_p99_ms,
+    fires_total, fires_out, finished (bool), reason
+TRUTH_FIRES: t, n_alive, n_born, n_out, fires: [ {id, e_m, n_m, ve_m_s, vn_m_s, intensity_kw_m,
+    initial_intensity_kw_m, r, u, theta_rad, parent} ]
+TRUTH_EVENT: t, kind ("ignite"|"out"|"drop"|"all_found"|"all_out"), spot_id, detail, intensity_kw_m
+MAVLINK_RECORD: t, sysid, compid, msgid, type (e.g. "HEARTBEAT"), fields (dict from to_dict()),
+    raw_b64 (the packet bytes, base64)
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "ZENOH_PREFIX",
+    "key_vehicle_state",
+    "key_tasks",
+    "KEY_TRACKS",
+    "KEY_DECISION",
+    "KEY_SUMMARY",
+    "KEY_TRUTH_FIRES",
+    "KEY_TRUTH_EVENTS",
+    "KEY_TRUTH_ALL",
+    "topic_vehicle_state",
+    "topic_location",
+    "topic_tasks",
+    "topic_mavlink",
+    "TOPIC_TRACKS",
+    "TOPIC_DECISION",
+    "TOPIC_SUMMARY",
+    "TOPIC_TRUTH_FIRES",
+    "TOPIC_TRUTH_EVENTS",
+    "LOCATION_FIX_SCHEMA",
+    "zenoh_key_to_topic",
+]
+
+ZENOH_PREFIX = "firefight"
+KEY_TRACKS = "firefight/tracks"
+KEY_DECISION = "firefight/decision"
+KEY_SUMMARY = "firefight/summary"
+KEY_TRUTH_FIRES = "firefight/truth/fires"
+KEY_TRUTH_EVENTS = "firefight/truth/events"
+KEY_TRUTH_ALL = "firefight/truth/**"
+
+TOPIC_TRACKS = "/tracks"
+TOPIC_DECISION = "/decision"
+TOPIC_SUMMARY = "/summary"
+TOPIC_TRUTH_FIRES = "/truth/fires"
+TOPIC_TRUTH_EVENTS = "/truth/events"
+
+
+def key_vehicle_state(sysid: int) -> str:
+    return f"firefight/vehicle/{int(sysid)}/state"
+
+
+def key_tasks(sysid: int) -> str:
+    return f"firefight/tasks/{int(sysid)}"
+
+
+def topic_vehicle_state(sysid: int) -> str:
+    return f"/vehicle/{int(sysid)}/state"
+
+
+def topic_location(sysid: int) -> str:
+    return f"/vehicle/{int(sysid)}/location"
+
+
+def topic_tasks(sysid: int) -> str:
+    return f"/tasks/{int(sysid)}"
+
+
+def topic_mavlink(direction: str, sysid: int) -> str:
+    if direction not in ("in", "out"):
+        raise ValueError(f"direction must be 'in' or 'out', got {direction!r}")
+    return f"/mavlink/{direction}/{int(sysid)}"
+
+
+def zenoh_key_to_topic(key: str) -> str:
+    """The MCAP topic recording a Zenoh key (``firefight/a/b`` -> ``/a/b``)."""
+    if not key.startswith(ZENOH_PREFIX + "/"):
+        raise ValueError(f"not a firefight key: {key!r}")
+    return key[len(ZENOH_PREFIX):]
+
+
+#: JSON schema of foxglove.LocationFix, as Foxglove reads it from a jsonschema channel.
+LOCATION_FIX_SCHEMA = {
+    "title": "foxglove.LocationFix",
+    "type": "object",
+    "properties": {
+        "timestamp": {
+            "type": "object",
+            "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}},
+        },
+        "frame_id": {"type": "string"},
+        "latitude": {"type": "number"},
+        "longitude": {"type": "number"},
+        "altitude": {"type": "number"},
+        "position_covariance": {"type": "array", "items": {"type": "number"}, "minItems": 9, "maxItems": 9},
+        "position_covariance_type": {"type": "integer"},
+    },
+}
