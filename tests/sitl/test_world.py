@@ -49,7 +49,8 @@ def test_map_edge_is_a_fire_break(paper):
     world.advance_to(1e5)
     xy = world.snapshot().positions
     assert len(xy) == sc.fire.n_initial
-    assert (xy >= -1e-9).all() and (xy[:, 0] <= sc.map.width_m + 1e-9).all() and (xy[:, 1] <= sc.map.height_m + 1e-9).all()
+    assert (xy >= -1e-9).all()
+    assert (xy[:, 0] <= sc.map.width_m + 1e-9).all() and (xy[:, 1] <= sc.map.height_m + 1e-9).all()
     # every spot ended on the boundary it ran into, and stands still there
     on_edge = (np.isclose(xy, 0.0, atol=1e-6) | np.isclose(xy, [sc.map.width_m, sc.map.height_m], atol=1e-6)).any(1)
     assert on_edge.all()
