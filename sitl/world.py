@@ -214,6 +214,7 @@ class FireWorld:
         self.burnt = np.zeros((self.map.height_cells, self.map.width_cells), dtype=bool)
         self.events: list[FireEvent] = []
         self.n_out = 0
+        self.n_spotting_blocked = 0  # spotting attempts that fell on a burnt cell
         self._init_spots()
 
     # ------------------------------------------------------------------ set-up
@@ -319,9 +320,11 @@ class FireWorld:
         q = sp.position(t) + dist * np.array([st, ct]) + lateral * np.array([ct, -st])
         i_child = c.spotting_intensity_fraction * sp.intensity(t)
         cell = self.cell_of(q)
+        if cell is not None and self.burnt[cell[1], cell[0]]:
+            self.n_spotting_blocked += 1
+            return
         if (
             cell is None
-            or self.burnt[cell[1], cell[0]]
             or self._next_id >= c.max_spots
             or i_child <= c.prune_threshold_kw_m
         ):

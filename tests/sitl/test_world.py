@@ -139,23 +139,24 @@ def test_retardant_outcome_is_the_same_whenever_the_drop_happens(paper):
 
 
 def test_pruned_cells_stay_burnt_and_never_reignite(paper):
-    sc = paper.replace(**{"fire.spotting_rate_per_s": 0.05, "fire.spotting_distance_m": 0.001,
+    """Two spots in one cell; put one out: every later spotting attempt into that cell is refused."""
+    sc = paper.replace(**{"fire.n_initial": 2, "fire.n_clusters": 1, "fire.cluster_radius_m": 0.5,
+                          "fire.spotting_rate_per_s": 0.02, "fire.spotting_distance_m": 0.2,
                           "fire.spotting_lateral_m": 0.0, "fire.spotting_intensity_fraction": 1.0,
-                          "fire.growth_rate_per_s": 0.0, "fire.decay_lambda": 0.0, "fire.max_spots": 10_000,
+                          "fire.growth_rate_per_s": 0.0, "fire.decay_lambda": 0.0,
                           "fire.prune_threshold_kw_m": 50.0, "fire.retardant_coefficient_max": 0.01,
                           "fire.retardant_coefficient_min": 0.01})
-    world = FireWorld(sc, seed=0)
-    s = world.snapshot().spots[0]
-    res = world.apply_drop(DropFootprint(s.x_m, s.y_m, 0.0, 0.2, 0.2))
-    assert res.extinguished_ids == (s.id,)
-    cell = world.cell_of((s.x_m, s.y_m))
+    world = FireWorld(sc, seed=1)
+    a, b = world.snapshot().spots
+    cell = world.cell_of((a.x_m, a.y_m))
+    assert world.cell_of((b.x_m, b.y_m)) == cell, "precondition: both spots share a cell"
+    res = world.apply_drop(DropFootprint(a.x_m, a.y_m, 0.0, 0.01, 0.01))
+    assert res.extinguished_ids == (a.id,)
     assert world.burnt[cell[1], cell[0]]
-    world.advance_to(2000.0)
+    world.advance_to(1000.0)
     assert world.burnt[cell[1], cell[0]]
-    for sp in world.snapshot().spots:
-        c = world.cell_of((sp.x_m, sp.y_m))
-        born_here = sp.born_t_s > 0 and c == cell
-        assert not born_here, "a new spot ignited in a burnt cell"
+    assert world.n_spotting_blocked > 5  # the survivor kept throwing embers into the burnt cell ...
+    assert world.n_born == 2  # ... and none of them ignited
 
 
 def test_heat_radiation_sums_overlapping_spots_linearly(paper):
