@@ -141,6 +141,7 @@ def test_retardant_outcome_is_the_same_whenever_the_drop_happens(paper):
 def test_pruned_cells_stay_burnt_and_never_reignite(paper):
     """Two spots in one cell; put one out: every later spotting attempt into that cell is refused."""
     sc = paper.replace(**{"fire.n_initial": 2, "fire.n_clusters": 1, "fire.cluster_radius_m": 0.5,
+                          "fire.spread_scale_m_s": 0.0, "fire.max_spots": 50,
                           "fire.spotting_rate_per_s": 0.02, "fire.spotting_distance_m": 0.2,
                           "fire.spotting_lateral_m": 0.0, "fire.spotting_intensity_fraction": 1.0,
                           "fire.growth_rate_per_s": 0.0, "fire.decay_lambda": 0.0,
