@@ -1,0 +1,552 @@
+"""MAVLink fleet link: one UDP socket, one :class:`VehicleProxy` per vehicle system id.
+
+Vehicles (``python -m sitl`` or real ones) send MAVLink 2 to the ground station's UDP port, each
+from its own socket. The link learns each vehicle's address from its HEARTBEATs, parses every
+datagram with a parser per source address (streams from different sockets must not share a
+parser state), keeps each proxy's state current and answers the request/response protocols
+(COMMAND_ACK with retries, the mission upload protocol with retries and timeouts).
+
+Threads: one receiver thread owns the socket's read side and the proxies' state; callers of the
+blocking operations (``command``, ``upload_mission``) wait on per-proxy waiters the receiver
+fills. Protocol timeouts are wall-clock (they are about the network); mission logic above this
+module runs on sim time, which :attr:`VehicleProxy.t_s` carries from MAVLink ``time_boot_ms``.
+
+Deviation from MAVProxy: its ``--out`` mirrors one link; :meth:`FleetLink.add_forward` mirrors
+every vehicle's traffic to another ground station and routes that station's packets back to the
+vehicle named by ``target_system`` (all vehicles for 0), so QGroundControl or MAVProxy can watch
+and command alongside.
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from sitl.geo import LocalFrame
+from sitl.vehicle_api import CopterMode, PlaneMode
+
+from .dialect import mavlink
+
+__all__ = [
+    "LinkError",
+    "CommandError",
+    "MissionUploadError",
+    "FleetLink",
+    "VehicleProxy",
+    "parse_udp_url",
+    "GCS_SYSID",
+    "GCS_COMPID",
+]
+
+GCS_SYSID = 255
+GCS_COMPID = 190  # MAV_COMP_ID_MISSIONPLANNER; MAVProxy uses 230, so both can share vehicles
+_ARMED_FLAG = 128  # MAV_MODE_FLAG_SAFETY_ARMED
+_CUSTOM_MODE_FLAG = 1  # MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+
+
+class LinkError(RuntimeError):
+    """A link could not be opened or a vehicle did not answer."""
+
+
+class CommandError(LinkError):
+    """A COMMAND_LONG was refused or never acknowledged; ``result`` is the MAV_RESULT or None."""
+
+    def __init__(self, msg: str, result: int | None):
+        super().__init__(msg)
+        self.result = result
+
+
+class MissionUploadError(LinkError):
+    """The mission upload protocol failed; ``result`` is the MAV_MISSION_RESULT or None (timeout)."""
+
+    def __init__(self, msg: str, result: int | None):
+        super().__init__(msg)
+        self.result = result
+
+
+def parse_udp_url(url: str, default_host: str = "127.0.0.1") -> tuple[str, int]:
+    """``udp:HOST:PORT`` / ``udpin:HOST:PORT`` / ``udpout:...`` / ``HOST:PORT`` -> (host, port)."""
+    rest = url
+    for prefix in ("udpin:", "udpout:", "udp:", "udpin://", "udp://"):
+        if url.startswith(prefix):
+            rest = url[len(prefix):].lstrip("/")
+            break
+    host, _, port_s = rest.rpartition(":")
+    try:
+        port = int(port_s)
+    except ValueError:
+        raise LinkError(f"bad UDP URL {url!r}: expected udp:HOST:PORT") from None
+    if not 0 <= port <= 65535 or (rest.count(":") != 1 and not rest.startswith("[")):
+        raise LinkError(f"bad UDP URL {url!r}: expected udp:HOST:PORT")
+    return (host or default_host), port
+
+
+class _Sink:
+    """A file-like object for pymavlink's encoder: ``pack`` output goes nowhere by itself."""
+
+    def write(self, _buf):  # pragma: no cover - we send through the socket ourselves
+        return 0
+
+
+class _Waiter:
+    def __init__(self, pred: Callable):
+        self.pred = pred
+        self.event = threading.Event()
+        self.msg = None
+
+
+@dataclass
+class VehicleProxy:
+    """What the ground station knows about one vehicle, and the commands it can send it."""
+
+    sysid: int
+    link: FleetLink = field(repr=False)
+    compid: int = 1
+    addr: tuple | None = None
+    mav_type: int = 0
+    kind: str = "unknown"  # "scout" (multirotor) | "tanker" (fixed wing)
+    custom_mode: int = -1
+    armed: bool = False
+    t_s: float = 0.0  # vehicle sim time from time_boot_ms
+    lat_deg: float = math.nan
+    lon_deg: float = math.nan
+    alt_amsl_m: float = math.nan
+    e_m: float = math.nan
+    n_m: float = math.nan
+    u_m: float = math.nan
+    ve_m_s: float = 0.0
+    vn_m_s: float = 0.0
+    vu_m_s: float = 0.0
+    heading_deg: float = 0.0
+    battery_pct: float = -1.0
+    mission_seq: int = -1
+    mission_count: int = 0
+    mission_reached: int = -1
+    landed_state: int = 0
+    last_heartbeat_wall: float = 0.0
+    last_position_wall: float = 0.0
+    n_heartbeats: int = 0
+    link_ok: bool = True
+    statustexts: list = field(default_factory=list, repr=False)
+    _waiters: list = field(default_factory=list, repr=False)
+
+    # ---------------------------------------------------------------- state
+    @property
+    def mode(self) -> str:
+        names = CopterMode.NAMES if self.kind == "scout" else PlaneMode.NAMES
+        return names.get(self.custom_mode, f"MODE{self.custom_mode}")
+
+    @property
+    def has_position(self) -> bool:
+        return math.isfinite(self.e_m)
+
+    @property
+    def landed(self) -> bool:
+        return self.landed_state == 1  # MAV_LANDED_STATE_ON_GROUND
+
+    def state_dict(self) -> dict:
+        """The VEHICLE_STATE payload of mission.topics."""
+        return {
+            "t": self.t_s, "sysid": self.sysid, "kind": self.kind, "mode": self.mode,
+            "custom_mode": self.custom_mode, "armed": self.armed,
+            "lat_deg": self.lat_deg, "lon_deg": self.lon_deg, "alt_amsl_m": self.alt_amsl_m,
+            "e_m": self.e_m, "n_m": self.n_m, "u_m": self.u_m,
+            "ve_m_s": self.ve_m_s, "vn_m_s": self.vn_m_s, "vu_m_s": self.vu_m_s,
+            "heading_deg": self.heading_deg, "battery_pct": self.battery_pct,
+            "mission_seq": self.mission_seq, "mission_count": self.mission_count,
+            "landed": self.landed, "link_ok": self.link_ok,
+        }
+
+    def _on_message(self, msg, frame: LocalFrame | None) -> None:
+        """Fold one received message into the state (receiver thread)."""
+        mtype = msg.get_type()
+        tb = getattr(msg, "time_boot_ms", None)
+        if tb is not None and tb / 1000.0 > self.t_s:
+            self.t_s = tb / 1000.0
+        if mtype == "HEARTBEAT":
+            self.mav_type = msg.type
+            self.kind = "tanker" if msg.type == mavlink.MAV_TYPE_FIXED_WING else "scout"
+            self.custom_mode = int(msg.custom_mode)
+            self.armed = bool(msg.base_mode & _ARMED_FLAG)
+            self.last_heartbeat_wall = time.monotonic()
+            self.n_heartbeats += 1
+            self.link_ok = True
+        elif mtype == "GLOBAL_POSITION_INT":
+            self.lat_deg, self.lon_deg = msg.lat * 1e-7, msg.lon * 1e-7
+            self.alt_amsl_m = msg.alt * 1e-3
+            if frame is not None:
+                self.e_m, self.n_m, _ = frame.to_enu(self.lat_deg, self.lon_deg)
+            self.u_m = msg.relative_alt * 1e-3
+            self.ve_m_s, self.vn_m_s, self.vu_m_s = msg.vy / 100.0, msg.vx / 100.0, -msg.vz / 100.0
+            if msg.hdg != 65535:
+                self.heading_deg = msg.hdg / 100.0
+            self.last_position_wall = time.monotonic()
+        elif mtype == "SYS_STATUS":
+            self.battery_pct = float(msg.battery_remaining)
+        elif mtype == "BATTERY_STATUS" and msg.battery_remaining >= 0:
+            self.battery_pct = float(msg.battery_remaining)
+        elif mtype == "MISSION_CURRENT":
+            self.mission_seq = int(msg.seq)
+            total = getattr(msg, "total", 0)
+            if total and total != 65535:
+                self.mission_count = int(total)
+        elif mtype == "MISSION_ITEM_REACHED":
+            self.mission_reached = int(msg.seq)
+        elif mtype == "EXTENDED_SYS_STATE":
+            self.landed_state = int(msg.landed_state)
+        elif mtype == "STATUSTEXT":
+            self.statustexts.append((self.t_s, msg.severity, msg.text))
+            del self.statustexts[:-50]
+        for w in list(self._waiters):
+            if w.msg is None and w.pred(msg):
+                w.msg = msg
+                w.event.set()
+
+    # ---------------------------------------------------------------- waiting
+    def _expect(self, pred: Callable) -> _Waiter:
+        w = _Waiter(pred)
+        with self.link._lock:
+            self._waiters.append(w)
+        return w
+
+    def _done(self, w: _Waiter) -> None:
+        with self.link._lock:
+            if w in self._waiters:
+                self._waiters.remove(w)
+
+    def wait_for(self, pred: Callable, timeout_s: float):
+        """The next message of this vehicle satisfying ``pred``, or None after ``timeout_s`` (wall)."""
+        w = self._expect(pred)
+        try:
+            w.event.wait(timeout_s)
+            return w.msg
+        finally:
+            self._done(w)
+
+    # ---------------------------------------------------------------- commands
+    def send(self, msg) -> None:
+        self.link.send(self.sysid, msg)
+
+    def command(self, command: int, *params: float, retries: int = 3, timeout_s: float = 1.0) -> int:
+        """COMMAND_LONG with retries until its COMMAND_ACK; returns MAV_RESULT_ACCEPTED or raises."""
+        p = [float(x) for x in params] + [0.0] * (7 - len(params))
+        mine = self.link.sysid, self.link.compid
+
+        def is_ack(m):
+            return (m.get_type() == "COMMAND_ACK" and m.command == command
+                    and getattr(m, "target_system", 0) in (0, mine[0])
+                    and getattr(m, "target_component", 0) in (0, mine[1]))
+
+        result = None
+        for attempt in range(retries + 1):
+            w = self._expect(is_ack)
+            try:
+                self.send(self.link.mav.command_long_encode(self.sysid, self.compid, command, attempt, *p))
+                deadline = time.monotonic() + timeout_s
+                while True:
+                    if not w.event.wait(max(0.0, deadline - time.monotonic())):
+                        break
+                    result = int(w.msg.result)
+                    if result != mavlink.MAV_RESULT_IN_PROGRESS:
+                        break
+                    w.msg = None  # IN_PROGRESS: keep waiting for the final ACK
+                    w.event.clear()
+            finally:
+                self._done(w)
+            if result == mavlink.MAV_RESULT_ACCEPTED:
+                return result
+            if result is not None and result != mavlink.MAV_RESULT_TEMPORARILY_REJECTED:
+                break
+        self.link.counters["command_failed"] += 1
+        raise CommandError(f"vehicle {self.sysid}: command {command} "
+                           f"{'not acknowledged' if result is None else f'refused (MAV_RESULT {result})'}", result)
+
+    def set_mode(self, custom_mode: int, **kw) -> int:
+        return self.command(mavlink.MAV_CMD_DO_SET_MODE, _CUSTOM_MODE_FLAG, custom_mode, **kw)
+
+    def arm(self, arm: bool = True, **kw) -> int:
+        return self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1 if arm else 0, **kw)
+
+    def takeoff(self, alt_m: float, **kw) -> int:
+        return self.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, 0, 0, alt_m, **kw)
+
+    def set_message_rate(self, msgid: int, rate_hz: float, **kw) -> int:
+        interval_us = -1 if rate_hz <= 0 else 1e6 / rate_hz
+        return self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msgid, interval_us, **kw)
+
+    def set_speed(self, speed_m_s: float, **kw) -> int:
+        return self.command(mavlink.MAV_CMD_DO_CHANGE_SPEED, 1, speed_m_s, -1, **kw)
+
+    def goto(self, e_m: float, n_m: float, alt_m: float) -> None:
+        """GUIDED position target (SET_POSITION_TARGET_GLOBAL_INT, altitude above home); no ACK exists."""
+        lat, lon, _ = self.link.frame.to_latlon(e_m, n_m)
+        mask = 0b0000_1111_1111_1000  # position only
+        self.send(self.link.mav.set_position_target_global_int_encode(
+            0, self.sysid, self.compid, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mask,
+            int(round(lat * 1e7)), int(round(lon * 1e7)), float(alt_m), 0, 0, 0, 0, 0, 0, 0, 0))
+
+    def set_mission_current(self, seq: int, **kw) -> int:
+        return self.command(mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, seq, **kw)
+
+    def upload_mission(self, items: list, retries: int = 5, timeout_s: float = 1.0) -> None:
+        """The MAVLink mission upload protocol (MISSION_COUNT, item requests, MISSION_ACK).
+
+        ``items`` are :class:`sitl.vehicle_api.MissionItem` (item 0 = home, ArduPilot style).
+        A missing request is answered by resending the count or the last item, up to
+        ``retries`` times in a row; a NACK raises :class:`MissionUploadError`.
+        """
+        n = len(items)
+        mine = self.link.sysid, self.link.compid
+
+        def relevant(m):
+            t = m.get_type()
+            if t not in ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"):
+                return False
+            return (getattr(m, "target_system", mine[0]) in (0, mine[0])
+                    and getattr(m, "target_component", mine[1]) in (0, mine[1])
+                    and getattr(m, "mission_type", 0) == 0)
+
+        def count_msg():
+            return self.link.mav.mission_count_encode(self.sysid, self.compid, n, 0)
+
+        last = count_msg()
+        misses = 0
+        while True:
+            w = self._expect(relevant)
+            try:
+                self.send(last)
+                got = w.event.wait(timeout_s)
+                m = w.msg
+            finally:
+                self._done(w)
+            if not got:
+                misses += 1
+                self.link.counters["mission_retry"] += 1
+                if misses > retries:
+                    raise MissionUploadError(f"vehicle {self.sysid}: mission upload timed out", None)
+                continue
+            misses = 0
+            if m.get_type() == "MISSION_ACK":
+                if m.type == mavlink.MAV_MISSION_ACCEPTED:
+                    self.mission_count = n
+                    return
+                raise MissionUploadError(f"vehicle {self.sysid}: mission refused (MAV_MISSION_RESULT {m.type})",
+                                         int(m.type))
+            seq = int(m.seq)
+            if not 0 <= seq < n:
+                raise MissionUploadError(f"vehicle {self.sysid}: requested item {seq} of {n}", None)
+            it = items[seq]
+            last = self.link.mav.mission_item_int_encode(
+                self.sysid, self.compid, seq, it.frame, it.command, it.current, it.autocontinue,
+                it.param1, it.param2, it.param3, it.param4, int(it.x), int(it.y), float(it.z), 0)
+
+
+class FleetLink:
+    """One UDP socket to a whole fleet: discovery by heartbeat, proxies, taps, forwarding.
+
+    ``url``: ``udpin:HOST:PORT`` (listen; vehicles send to us, the SITL's default) or
+    ``udpout:HOST:PORT`` (send our heartbeats to one address first, for vehicles that wait
+    to be spoken to). ``tap(direction, sysid, msg, raw, t_s)`` sees every packet both ways.
+    """
+
+    def __init__(self, url: str, frame: LocalFrame, *, sysid: int = GCS_SYSID, compid: int = GCS_COMPID,
+                 heartbeat_timeout_s: float = 5.0, tap: Callable | None = None):
+        host, port = parse_udp_url(url)
+        self.frame = frame
+        self.sysid, self.compid = sysid, compid
+        self.heartbeat_timeout_s = heartbeat_timeout_s
+        self.tap = tap
+        self.mav = mavlink.MAVLink(_Sink(), sysid, compid)
+        self.mav.robust_parsing = True
+        self.vehicles: dict[int, VehicleProxy] = {}
+        self.counters: Counter = Counter()
+        self.sent_by_type: Counter = Counter()
+        self.recv_by_type: Counter = Counter()
+        self._parsers: dict = {}
+        self._lock = threading.RLock()
+        self._send_lock = threading.Lock()
+        self._forwards: list[tuple[socket.socket, tuple]] = []
+        self._listeners: list[Callable] = []
+        self._closed = threading.Event()
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._peer = None
+        try:
+            if url.startswith("udpout:"):
+                self._peer = (host, port)
+                self.sock.bind(("127.0.0.1" if host in ("127.0.0.1", "localhost") else "0.0.0.0", 0))
+            else:
+                self.sock.bind((host, port))
+        except OSError as exc:
+            self.sock.close()
+            raise LinkError(f"cannot open MAVLink link {url!r}: {exc}") from None
+        self.sock.settimeout(0.2)
+        self._threads = [threading.Thread(target=self._recv_loop, args=(self.sock, None), daemon=True,
+                                          name="mavlink-rx")]
+        self._threads.append(threading.Thread(target=self._heartbeat_loop, daemon=True, name="mavlink-hb"))
+        for th in self._threads:
+            th.start()
+
+    @property
+    def local_port(self) -> int:
+        return self.sock.getsockname()[1]
+
+    # ---------------------------------------------------------------- receive
+    def on_message(self, fn: Callable) -> None:
+        """``fn(proxy, msg)`` is called from the receiver thread for every vehicle message."""
+        self._listeners.append(fn)
+
+    def _parser(self, addr):
+        p = self._parsers.get(addr)
+        if p is None:
+            p = self._parsers[addr] = mavlink.MAVLink(_Sink(), self.sysid, self.compid)
+            p.robust_parsing = True
+        return p
+
+    def _recv_loop(self, sock: socket.socket, forward_addr) -> None:
+        while not self._closed.is_set():
+            try:
+                data, addr = sock.recvfrom(65536)
+            except TimeoutError:
+                continue
+            except OSError:
+                if self._closed.is_set():
+                    return
+                continue  # ICMP "connection refused" from a peer that is not listening yet
+            if forward_addr is None:
+                self._handle_vehicle_datagram(data, addr)
+            else:
+                self._handle_forward_datagram(sock, data, addr)
+
+    def _handle_vehicle_datagram(self, data: bytes, addr) -> None:
+        for fsock, faddr in self._forwards:
+            try:
+                fsock.sendto(data, faddr)
+            except OSError:
+                self.counters["forward_error"] += 1
+        try:
+            msgs = self._parser(addr).parse_buffer(data) or []
+        except Exception:  # noqa: BLE001 - malformed input is dropped and counted, never fatal
+            self.counters["bad_packet"] += 1
+            return
+        for msg in msgs:
+            if msg.get_type() == "BAD_DATA":
+                self.counters["bad_packet"] += 1
+                continue
+            self._dispatch(msg, addr)
+
+    def _dispatch(self, msg, addr) -> None:
+        sysid = msg.get_srcSystem()
+        with self._lock:
+            proxy = self.vehicles.get(sysid)
+            if proxy is None:
+                if msg.get_type() != "HEARTBEAT" or msg.type == mavlink.MAV_TYPE_GCS:
+                    self.counters["unknown_sysid"] += 1
+                    return
+                proxy = VehicleProxy(sysid=sysid, link=self, compid=msg.get_srcComponent(), addr=addr)
+                self.vehicles[sysid] = proxy
+                self.counters["discovered"] += 1
+            proxy.addr = addr
+            self.recv_by_type[msg.get_type()] += 1
+            try:
+                proxy._on_message(msg, self.frame)
+            except Exception:  # noqa: BLE001 - a field out of range must not kill the receiver
+                self.counters["bad_message"] += 1
+        if self.tap is not None:
+            self.tap("in", sysid, msg, msg.get_msgbuf(), self.sim_time_s)
+        for fn in self._listeners:
+            fn(proxy, msg)
+
+    def _handle_forward_datagram(self, sock, data: bytes, addr) -> None:
+        """Packets from a watching ground station: pass to the vehicle they name (0 = all)."""
+        try:
+            msgs = self._parser(("fwd",) + tuple(addr)).parse_buffer(data) or []
+        except Exception:  # noqa: BLE001
+            self.counters["bad_packet"] += 1
+            return
+        for msg in msgs:
+            if msg.get_type() == "BAD_DATA":
+                continue
+            target = getattr(msg, "target_system", 0)
+            for proxy in list(self.vehicles.values()):
+                if (target in (0, proxy.sysid)) and proxy.addr is not None:
+                    self._sendto(msg.get_msgbuf(), proxy.addr)
+
+    # ---------------------------------------------------------------- send
+    def _sendto(self, buf: bytes, addr) -> None:
+        try:
+            self.sock.sendto(buf, addr)
+        except OSError:
+            self.counters["send_error"] += 1
+
+    def send(self, sysid: int, msg) -> None:
+        """Encode with our sysid/compid and one sequence counter, send to vehicle ``sysid``."""
+        proxy = self.vehicles.get(sysid)
+        if proxy is None or proxy.addr is None:
+            raise LinkError(f"no vehicle with sysid {sysid} on this link")
+        with self._send_lock:
+            buf = msg.pack(self.mav)
+            self.mav.seq = (self.mav.seq + 1) % 256
+            self._sendto(buf, proxy.addr)
+            self.sent_by_type[msg.get_type()] += 1
+        if self.tap is not None:
+            self.tap("out", sysid, msg, bytes(buf), self.sim_time_s)
+
+    def _heartbeat_loop(self) -> None:
+        """A GCS heartbeat to every vehicle at 1 Hz (wall) and heartbeat-loss detection."""
+        while not self._closed.wait(1.0):
+            hb = self.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                           mavlink.MAV_STATE_ACTIVE)
+            if self._peer is not None:
+                with self._send_lock:
+                    self._sendto(hb.pack(self.mav), self._peer)
+                    self.mav.seq = (self.mav.seq + 1) % 256
+            now = time.monotonic()
+            for proxy in list(self.vehicles.values()):
+                try:
+                    self.send(proxy.sysid, hb)
+                except LinkError:
+                    pass
+                lost = now - proxy.last_heartbeat_wall > self.heartbeat_timeout_s
+                if lost and proxy.link_ok:
+                    self.counters["heartbeat_lost"] += 1
+                proxy.link_ok = not lost
+
+    def add_forward(self, url: str) -> None:
+        """Mirror all vehicle traffic to ``udp:HOST:PORT`` and route its replies back."""
+        host, port = parse_udp_url(url)
+        fsock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        fsock.bind(("127.0.0.1" if host in ("127.0.0.1", "localhost") else "0.0.0.0", 0))
+        fsock.settimeout(0.2)
+        self._forwards.append((fsock, (host, port)))
+        th = threading.Thread(target=self._recv_loop, args=(fsock, (host, port)), daemon=True, name="mavlink-fwd")
+        th.start()
+        self._threads.append(th)
+
+    # ---------------------------------------------------------------- fleet
+    @property
+    def sim_time_s(self) -> float:
+        """Fleet sim time: the latest vehicle telemetry time (lockstep SITL: all agree)."""
+        return max((p.t_s for p in self.vehicles.values()), default=0.0)
+
+    def wait_vehicles(self, n: int, timeout_s: float) -> list[VehicleProxy]:
+        """Wait until ``n`` vehicles were heard with a position; sorted by sysid."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            ready = [p for p in self.vehicles.values() if p.has_position and p.kind != "unknown"]
+            if len(ready) >= n:
+                return sorted(ready, key=lambda p: p.sysid)
+            time.sleep(0.05)
+        raise LinkError(f"only {len(self.vehicles)} of {n} vehicles heard within {timeout_s:.0f} s")
+
+    def close(self) -> None:
+        self._closed.set()
+        for th in self._threads:
+            th.join(timeout=1.0)
+        self.sock.close()
+        for fsock, _ in self._forwards:
+            fsock.close()
