@@ -1,3 +1,25 @@
-"""estimators package."""
+"""Firespot state estimation: the camera measurement contract, an EKF per fire (filterpy), a
+multi-target tracker, and closed-form covariance forecasts for the planner (docs/ESTIMATORS.md).
 
-__all__: list[str] = []
+Independent of MAVLink, Zenoh and mission code; the fire's motion comes from sitl.fire_dynamics.
+"""
+
+from .ekf import FirespotEKF
+from .measurement import Detection, MeasurementNoise, initial_state_from_detection, simulate_clutter, simulate_detection
+from .process import ProcessNoise, forecast
+from .track import Track
+from .tracker import FirespotTracker, TrackerConfig
+
+__all__ = [
+    "Detection",
+    "MeasurementNoise",
+    "ProcessNoise",
+    "simulate_detection",
+    "simulate_clutter",
+    "initial_state_from_detection",
+    "FirespotEKF",
+    "FirespotTracker",
+    "TrackerConfig",
+    "Track",
+    "forecast",
+]
