@@ -1,0 +1,7 @@
+"""Onboard autopilots of the SITL vehicles (ours, ArduPilot-like): pure Python over a
+:class:`~sitl.autopilot.guidance.NavState`, no JSBSim import (``sitl.vehicles`` wires them)."""
+
+from .copter import COPTER_DEFAULT_PARAMS, CopterAutopilot
+from .guidance import NavState, drop_footprint, retardant_throw_m
+
+__all__ = ["CopterAutopilot", "COPTER_DEFAULT_PARAMS", "NavState", "drop_footprint", "retardant_throw_m"]

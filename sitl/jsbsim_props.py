@@ -1,0 +1,205 @@
+"""JSBSim access for the SITL vehicles: property names with units, quiet model loading, cached nodes.
+
+Everything that knows JSBSim's property tree or file layout lives here (gym-jsbsim's
+``properties.py`` style: names as typed constants with their units), so ``vehicles.py`` and the
+autopilots deal in SI floats only.
+
+Two bundled models are used as they ship, with one derived copy:
+
+* ``F450`` (the scout): stock. Its FCS has rate loops behind ``fcs/ScasEngage``; the
+  pilot inputs ``fcs/{aileron,elevator,rudder}-cmd-norm`` are body-rate references
+  (0.75 rad/s per unit) and ``fcs/throttle-cmd-norm`` is the collective.
+* ``C130`` (the tanker): a copy written at run time into a cache directory with two changes,
+  (1) the T56 turbine engines drive JSBSim's ``direct`` thruster instead of ``t56_prop``
+  (a turbine engine hands thrust in lbf to its thruster; a propeller thruster reads that as
+  shaft power, so the stock model makes ~25 lbf per engine and cannot fly), and
+  (2) ``n_loads`` retardant point masses at the CG (``inertia/pointmass-weight-lbs[i]``), so a
+  drop changes mass without changing trim.
+
+JSBSim prints its banner, version warnings and "Failed to tie property" lines from C++ on
+stdout; :func:`quiet_stdio` silences file descriptors 1 and 2 while a model loads.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import math
+import os
+import sys
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+__all__ = [
+    "FT_M",
+    "KG_LBS",
+    "Prop",
+    "P",
+    "quiet_stdio",
+    "jsbsim_root",
+    "tanker_model_dir",
+    "load_fdm",
+    "Nodes",
+]
+
+FT_M = 0.3048  # metres per foot
+KG_LBS = 2.2046226218  # pounds per kilogram
+
+
+@dataclass(frozen=True)
+class Prop:
+    """One JSBSim property: its name, unit and (when it has them) bounds."""
+
+    name: str
+    unit: str = ""
+    lo: float = -math.inf
+    hi: float = math.inf
+    doc: str = ""
+
+
+class P:
+    """The JSBSim properties the vehicles read or write."""
+
+    lat_deg = Prop("position/lat-geod-deg", "deg")
+    lon_deg = Prop("position/long-gc-deg", "deg")
+    h_sl_m = Prop("position/h-sl-meters", "m", doc="CG altitude above sea level")
+    h_agl_ft = Prop("position/h-agl-ft", "ft")
+    v_north_fps = Prop("velocities/v-north-fps", "ft/s")
+    v_east_fps = Prop("velocities/v-east-fps", "ft/s")
+    v_down_fps = Prop("velocities/v-down-fps", "ft/s")
+    vt_fps = Prop("velocities/vt-fps", "ft/s", doc="true airspeed")
+    phi_rad = Prop("attitude/phi-rad", "rad")
+    theta_rad = Prop("attitude/theta-rad", "rad")
+    psi_rad = Prop("attitude/psi-rad", "rad", 0.0, 2 * math.pi, "true heading, from north clockwise")
+    p_rad_s = Prop("velocities/p-rad_sec", "rad/s")
+    q_rad_s = Prop("velocities/q-rad_sec", "rad/s")
+    r_rad_s = Prop("velocities/r-rad_sec", "rad/s")
+    alpha_rad = Prop("aero/alpha-rad", "rad")
+    beta_rad = Prop("aero/beta-rad", "rad")
+    aileron = Prop("fcs/aileron-cmd-norm", "", -1.0, 1.0)
+    elevator = Prop("fcs/elevator-cmd-norm", "", -1.0, 1.0, "positive = nose down (C130)")
+    rudder = Prop("fcs/rudder-cmd-norm", "", -1.0, 1.0)
+    pitch_trim = Prop("fcs/pitch-trim-cmd-norm", "", -1.0, 1.0)
+    flaps = Prop("fcs/flap-cmd-norm", "", 0.0, 1.0, "C130: 0.5 = 15 deg")
+    throttle = Prop("fcs/throttle-cmd-norm", "", 0.0, 1.0, "F450: collective into the mixer")
+    scas_engage = Prop("fcs/ScasEngage", "", 0.0, 1.0, "F450: rate loops on")
+    gear = Prop("gear/gear-cmd-norm", "", 0.0, 1.0)
+    weight_lbs = Prop("inertia/weight-lbs", "lbf")
+    fuel_freeze = Prop("propulsion/fuel_freeze", "", 0.0, 1.0)
+    set_running = Prop("propulsion/set-running", "", -1.0, 3.0)
+
+    @staticmethod
+    def throttle_n(i: int) -> Prop:
+        return Prop(f"fcs/throttle-cmd-norm[{i}]", "", 0.0, 1.0)
+
+    @staticmethod
+    def pointmass_lbs(i: int) -> Prop:
+        return Prop(f"inertia/pointmass-weight-lbs[{i}]", "lbf", 0.0)
+
+
+@contextlib.contextmanager
+def quiet_stdio():
+    """Silence C/C++ output on fds 1 and 2 (JSBSim writes there directly, not through Python)."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = []
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+    except OSError:  # pragma: no cover - no /dev/null: just be loud
+        yield
+        return
+    try:
+        for fd in (1, 2):
+            try:
+                saved.append((fd, os.dup(fd)))
+                os.dup2(devnull, fd)
+            except OSError:
+                pass
+        yield
+    finally:
+        for fd, copy in saved:
+            os.dup2(copy, fd)
+            os.close(copy)
+        os.close(devnull)
+
+
+def jsbsim_root() -> Path:
+    import jsbsim
+
+    return Path(jsbsim.get_default_root_dir())
+
+
+def _c130_text(n_loads: int, load_kg: float) -> str:
+    root = jsbsim_root()
+    text = (root / "aircraft" / "C130" / "C130.xml").read_text(encoding="utf-8")
+    if "t56_prop" not in text or "</mass_balance>" not in text:
+        raise RuntimeError("the bundled C130 model is not the one sitl.jsbsim_props knows how to adapt")
+    text = text.replace('thruster file="t56_prop"', 'thruster file="direct"')
+    # At the CG (x 586.5 in, z -29.3 in): releasing a load changes weight, not trim.
+    masses = "".join(
+        f'\n        <pointmass name="retardant{i}"><weight unit="LBS"> {load_kg * KG_LBS:.3f} </weight>'
+        f'<location unit="IN"><x> 586.5 </x><y> 0 </y><z> -29.3 </z></location></pointmass>'
+        for i in range(n_loads)
+    )
+    return text.replace("</mass_balance>", masses + "\n    </mass_balance>", 1)
+
+
+def tanker_model_dir(n_loads: int, load_kg: float) -> Path:
+    """An aircraft directory holding ``C130/C130.xml`` adapted as described above (cached)."""
+    text = _c130_text(n_loads, load_kg)
+    digest = hashlib.sha1(text.encode()).hexdigest()[:12]
+    base = Path(tempfile.gettempdir()) / f"sitl-jsbsim-{os.getuid() if hasattr(os, 'getuid') else 0}-{digest}"
+    path = base / "C130" / "C130.xml"
+    if not path.is_file():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, path)  # atomic: parallel test processes may race here
+    return base
+
+
+def load_fdm(model: str, rate_hz: float, aircraft_dir: Path | None = None):
+    """A quiet ``FGFDMExec`` with ``model`` loaded and its time step set."""
+    import jsbsim
+
+    root = jsbsim_root()
+    with quiet_stdio():
+        jsbsim.FGJSBBase().debug_lvl = 0
+        fdm = jsbsim.FGFDMExec(str(root))
+        fdm.set_debug_level(0)
+        if aircraft_dir is None:
+            ok = fdm.load_model(model)
+        else:
+            ok = fdm.load_model_with_paths(model, str(aircraft_dir), str(root / "engine"), str(root / "systems"), True)
+    if not ok:
+        raise RuntimeError(f"JSBSim could not load model {model!r}")
+    fdm.set_dt(1.0 / rate_hz)
+    return fdm
+
+
+class Nodes:
+    """Cached property nodes of one FDM: ``nodes.get(P.lat_deg)``, ``nodes.set(P.throttle, 0.5)``.
+
+    A node lookup by name walks the property tree; the cache makes reads ~0.1 us.
+    """
+
+    def __init__(self, fdm):
+        self._pm = fdm.get_property_manager()
+        self._cache: dict[str, object] = {}
+
+    def node(self, prop: Prop | str):
+        name = prop.name if isinstance(prop, Prop) else prop
+        n = self._cache.get(name)
+        if n is None:
+            n = self._pm.get_node(name, False)
+            if n is None:
+                raise KeyError(f"JSBSim has no property {name!r}")
+            self._cache[name] = n
+        return n
+
+    def get(self, prop: Prop | str) -> float:
+        return self.node(prop).get_double_value()
+
+    def set(self, prop: Prop | str, value: float) -> None:
+        self.node(prop).set_double_value(float(value))

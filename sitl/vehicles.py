@@ -1,0 +1,348 @@
+"""JSBSim aircraft with their onboard autopilots: the SITL's :class:`~sitl.vehicle_api.SimVehicle`s.
+
+* :class:`ScoutVehicle`: JSBSim's bundled F450 quadrotor + :class:`~sitl.autopilot.copter.CopterAutopilot`.
+* :class:`TankerVehicle`: JSBSim's bundled C130 (adapted, see :mod:`sitl.jsbsim_props`) +
+  :class:`~sitl.autopilot.plane.PlaneAutopilot`, carrying retardant loads as point masses.
+* :func:`make_team`: the scenario's vehicles, sysids 1..N, scouts first.
+
+JSBSim runs at ``scenario.sim.jsbsim_rate_hz`` and the autopilot at ``autopilot_rate_hz``
+(which must divide it, gym-pybullet-drones style): every ``jsbsim/autopilot`` frames the
+autopilot reads the state, and its commands hold until the next autopilot tick. Time is the
+frame counter, never the wall clock. ``step_to`` never raises: a JSBSim exception or a
+non-finite state marks the vehicle crashed (it stops, reports a statustext and "landed").
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .autopilot.copter import CopterAutopilot
+from .autopilot.guidance import NavState
+from .battery import Battery, BatteryConfig
+from .geo import LocalFrame
+from .jsbsim_props import FT_M, Nodes, P, load_fdm
+from .scenario import Scenario
+from .vehicle_api import CopterMode, MissionItem, VehicleEvent
+
+__all__ = ["ScoutVehicle", "TankerVehicle", "make_team", "SCOUT_REST_AGL_M"]
+
+#: F450 CG height above ground when resting on its gear (measured: 0.4944 ft).
+SCOUT_REST_AGL_M = 0.4944 * FT_M
+_RAD2DEG = 180.0 / math.pi
+
+
+class _JSBSimVehicle:
+    """What both kinds share: JSBSim stepping, state read-out, battery, events, parameters."""
+
+    sysid: int
+    kind: str
+    mav_type: int
+
+    def __init__(self, sysid: int, scenario: Scenario, fdm, autopilot, battery: Battery):
+        self.sysid = int(sysid)
+        self.scenario = scenario
+        self.frame = LocalFrame.from_site(scenario.site)
+        # Degrees -> metres at home (the frame is linear in lat/lon, so these are exact).
+        self._m_per_deg_e = self.frame.to_enu(self.frame.lat0_deg, self.frame.lon0_deg + 1.0)[0]
+        self._m_per_deg_n = self.frame.to_enu(self.frame.lat0_deg + 1.0, self.frame.lon0_deg)[1]
+        self.fdm = fdm
+        self.nodes = Nodes(fdm)
+        self.ap = autopilot
+        self.ap.params["SYSID_THISMAV"] = float(self.sysid)
+        self.battery = battery
+        rate = scenario.sim.jsbsim_rate_hz
+        self._rate_hz = rate
+        self._sub = max(1, int(round(rate / scenario.sim.autopilot_rate_hz)))
+        self._frame = 0
+        self._crashed = False
+        self._frozen = False  # skip JSBSim while resting disarmed on the ground
+        self._events: list[VehicleEvent] = []
+        self.s = NavState()
+        self.ap._s = self.s  # the autopilot sees the same (in-place updated) state object
+        n = self.nodes
+        self._n = [n.node(p) for p in (P.lat_deg, P.lon_deg, P.h_sl_m, P.v_east_fps, P.v_north_fps, P.v_down_fps,
+                                       P.phi_rad, P.theta_rad, P.psi_rad, P.p_rad_s, P.q_rad_s, P.r_rad_s,
+                                       P.vt_fps, P.h_agl_ft, P.alpha_rad, P.beta_rad)]
+        self._read_state()
+
+    # ------------------------------------------------------------------ stepping
+    @property
+    def t_s(self) -> float:
+        return self._frame / self._rate_hz
+
+    def step_to(self, t_s: float) -> None:
+        target = int(math.floor(t_s * self._rate_hz + 1e-6))
+        sub = self._sub
+        run = self.fdm.run
+        while self._frame < target:
+            if self._frame % sub == 0:
+                self._autopilot_tick()
+            if not (self._crashed or self._frozen):
+                try:
+                    run()
+                except Exception as exc:  # noqa: BLE001 - JSBSim raises assorted errors on bad states
+                    self._crash(f"JSBSim error: {exc}"[:50])
+            self._frame += 1
+        self._read_state()
+
+    def _autopilot_tick(self) -> None:
+        s = self._read_state()
+        if self._crashed:
+            return
+        if not self._state_ok(s):
+            self._crash("Crash: state lost")
+            return
+        self.ap.update(s)
+        self._apply(self.ap)
+        dt = self._sub / self._rate_hz
+        if self.battery.step(dt, self.throttle_pct / 100.0, self.ap.armed):
+            self.ap.say(f"Battery low: {self.battery.remaining_pct}%", 4)
+            self.ap.emit("battery_low")
+        self._after_tick(s, dt)
+
+    def _after_tick(self, s: NavState, dt: float) -> None:
+        """Hook for subclasses."""
+
+    def _state_ok(self, s: NavState) -> bool:
+        return all(math.isfinite(v) for v in (s.e_m, s.n_m, s.u_m, s.ve_m_s, s.vn_m_s, s.roll_rad, s.pitch_rad))
+
+    def _crash(self, text: str) -> None:
+        if self._crashed:
+            return
+        self._crashed = True
+        self.ap.crashed = True
+        self.ap.armed = False
+        self.ap.landed_state = 1
+        self.ap.mission_stop()
+        self.ap.say(text, 2)
+        self.ap.emit("landed")
+
+    def _read_state(self) -> NavState:
+        (lat, lon, h, ve, vn, vd, phi, th, psi, p, q, r, vt, agl, alpha, beta) = (
+            nd.get_double_value() for nd in self._n)
+        s = self.s
+        s.t_s = self._frame / self._rate_hz
+        s.e_m = (lon - self.frame.lon0_deg) * self._m_per_deg_e
+        s.n_m = (lat - self.frame.lat0_deg) * self._m_per_deg_n
+        s.u_m = h - self.frame.alt0_m
+        s.ve_m_s, s.vn_m_s, s.vu_m_s = ve * FT_M, vn * FT_M, -vd * FT_M
+        s.roll_rad, s.pitch_rad, s.yaw_rad = phi, th, psi
+        s.p_rad_s, s.q_rad_s, s.r_rad_s = p, q, r
+        s.airspeed_m_s = vt * FT_M
+        s.agl_m = agl * FT_M - self._rest_agl_m
+        s.alpha_rad, s.beta_rad = alpha, beta
+        return s
+
+    _rest_agl_m = 0.0
+
+    def _apply(self, ap) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ state
+    @property
+    def position_enu_m(self) -> np.ndarray:
+        s = self.s
+        return np.array([s.e_m, s.n_m, s.u_m])
+
+    @property
+    def velocity_enu_m_s(self) -> np.ndarray:
+        s = self.s
+        return np.array([s.ve_m_s, s.vn_m_s, s.vu_m_s])
+
+    @property
+    def attitude_rad(self) -> tuple[float, float, float]:
+        s = self.s
+        return (s.roll_rad, s.pitch_rad, s.yaw_rad)
+
+    @property
+    def body_rates_rad_s(self) -> tuple[float, float, float]:
+        s = self.s
+        return (s.p_rad_s, s.q_rad_s, s.r_rad_s)
+
+    @property
+    def lat_deg(self) -> float:
+        return self.frame.lat0_deg + self.s.n_m / self._m_per_deg_n
+
+    @property
+    def lon_deg(self) -> float:
+        return self.frame.lon0_deg + self.s.e_m / self._m_per_deg_e
+
+    @property
+    def alt_amsl_m(self) -> float:
+        return self.frame.alt0_m + self.s.u_m
+
+    @property
+    def relative_alt_m(self) -> float:
+        return self.s.u_m
+
+    @property
+    def groundspeed_m_s(self) -> float:
+        return math.hypot(self.s.ve_m_s, self.s.vn_m_s)
+
+    @property
+    def airspeed_m_s(self) -> float:
+        return self.s.airspeed_m_s
+
+    @property
+    def heading_deg(self) -> float:
+        return (self.s.yaw_rad * _RAD2DEG) % 360.0
+
+    @property
+    def armed(self) -> bool:
+        return self.ap.armed
+
+    @property
+    def crashed(self) -> bool:
+        return self._crashed
+
+    @property
+    def custom_mode(self) -> int:
+        return self.ap.mode
+
+    @property
+    def landed_state(self) -> int:
+        return self.ap.landed_state
+
+    @property
+    def battery_remaining_pct(self) -> int:
+        return self.battery.remaining_pct
+
+    @property
+    def battery_voltage_v(self) -> float:
+        return self.battery.voltage_v
+
+    @property
+    def battery_current_a(self) -> float:
+        return self.battery.current_a
+
+    @property
+    def battery_time_left_s(self) -> float:
+        return self.battery.time_left_s
+
+    @property
+    def mission_current_seq(self) -> int:
+        return self.ap.current_seq
+
+    @property
+    def loads_remaining(self) -> int:
+        return 0
+
+    # ------------------------------------------------------------------ commands
+    def arm(self, arm: bool, force: bool = False) -> int:
+        self._frozen = False
+        return self.ap.arm(arm, force)
+
+    def set_mode(self, custom_mode: int) -> int:
+        return self.ap.set_mode(int(custom_mode))
+
+    def takeoff(self, alt_m: float) -> int:
+        return self.ap.takeoff(float(alt_m))
+
+    def goto(self, e_m: float, n_m: float, alt_m: float) -> int:
+        return self.ap.goto(float(e_m), float(n_m), float(alt_m))
+
+    def set_speed(self, speed_m_s: float) -> int:
+        return self.ap.set_speed(float(speed_m_s))
+
+    def set_mission(self, items: list[MissionItem]) -> None:
+        self.ap.set_mission(list(items))
+
+    def set_mission_current(self, seq: int) -> int:
+        return self.ap.set_current(int(seq))
+
+    @property
+    def params(self) -> dict[str, float]:
+        return dict(self.ap.params)
+
+    def set_param(self, name: str, value: float) -> bool:
+        if name == "SYSID_THISMAV":
+            return False  # the runner owns sysids; changing it live would break routing
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            return False
+        if not math.isfinite(v):
+            return False
+        return self.ap.set_param(name, v)
+
+    def pop_events(self) -> list[VehicleEvent]:
+        ev = self.ap.events
+        self.ap.events = []
+        return ev
+
+
+class ScoutVehicle(_JSBSimVehicle):
+    """An F450 quadrotor on the ground at ``start_enu_m`` (east, north[, up ignored])."""
+
+    kind = "scout"
+    mav_type = 2  # MAV_TYPE_QUADROTOR
+    _rest_agl_m = SCOUT_REST_AGL_M
+
+    def __init__(self, sysid: int, scenario: Scenario, start_enu_m, heading_deg: float = 0.0,
+                 params: dict[str, float] | None = None):
+        frame = LocalFrame.from_site(scenario.site)
+        e, n = float(start_enu_m[0]), float(start_enu_m[1])
+        lat, lon, _ = frame.to_latlon(e, n)
+        fdm = load_fdm("F450", scenario.sim.jsbsim_rate_hz)
+        ic = {
+            "ic/lat-geod-deg": lat, "ic/long-gc-deg": lon,
+            "ic/terrain-elevation-ft": frame.alt0_m / FT_M, "ic/h-agl-ft": SCOUT_REST_AGL_M / FT_M,
+            "ic/psi-true-deg": heading_deg, "ic/vt-fps": 0.0,
+        }
+        for k, v in ic.items():
+            fdm[k] = v
+        fdm.run_ic()
+        nodes = Nodes(fdm)
+        for i in range(1, 4):
+            nodes.set(P.throttle_n(i), 0.0)
+        sc = scenario.scouts
+        ap = CopterAutopilot(frame, scenario.sim.autopilot_rate_hz, params)
+        ap.params["WPNAV_SPEED"] = sc.cruise_speed_m_s * 100.0
+        ap.params["RTL_ALT"] = sc.altitude_m * 100.0
+        ap.mode = CopterMode.LOITER
+        hover = ap.params["MOT_THST_HOVER"]
+        battery = Battery(BatteryConfig(endurance_s=sc.battery_s, nominal_throttle=hover,
+                                        capacity_mah=ap.params["BATT_CAPACITY"]))
+        super().__init__(sysid, scenario, fdm, ap, battery)
+        self.ap.home = (self.s.e_m, self.s.n_m)
+        self._nd_cmd = [self.nodes.node(p) for p in (P.aileron, P.elevator, P.rudder, P.throttle, P.scas_engage)]
+        self._frozen = True
+
+    def _apply(self, ap: CopterAutopilot) -> None:
+        roll, pitch, yaw, coll = ap.out
+        n_ail, n_ele, n_rud, n_thr, n_scas = self._nd_cmd
+        n_ail.set_double_value(roll)
+        n_ele.set_double_value(pitch)
+        n_rud.set_double_value(yaw)
+        n_thr.set_double_value(coll)
+        n_scas.set_double_value(1.0 if ap.scas else 0.0)
+        # A disarmed copter resting on its gear does not move: stop integrating it (saves CPU).
+        self._frozen = not ap.armed and ap.landed_state == 1 and self.s.agl_m < 0.05 and abs(self.s.vu_m_s) < 0.05
+
+    @property
+    def throttle_pct(self) -> float:
+        return 100.0 * self.ap.out[3]
+
+    @property
+    def mode_name(self) -> str:
+        return CopterMode.NAMES.get(self.ap.mode, str(self.ap.mode))
+
+
+class TankerVehicle(_JSBSimVehicle):  # filled in below (plane autopilot)
+    kind = "tanker"
+    mav_type = 1
+
+
+def make_team(scenario: Scenario) -> list:
+    """The scenario's vehicles: scouts (sysid 1..S) on the ground at home, then tankers airborne."""
+    team: list = []
+    sc = scenario.scouts
+    for i in range(sc.count):
+        if i < len(sc.home_offsets_m):
+            off = sc.home_offsets_m[i]
+        else:
+            off = (10.0 * i, 0.0)  # default: a row 10 m apart going east from home
+        team.append(ScoutVehicle(len(team) + 1, scenario, (float(off[0]), float(off[1]), 0.0)))
+    return team
