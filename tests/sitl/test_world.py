@@ -231,3 +231,34 @@ def test_advancing_backwards_is_refused(paper):
     w.advance_to(10.0)
     with pytest.raises(ValueError):
         w.advance_to(5.0)
+
+
+def test_conformance_event_jumps_and_fixed_steps_agree_with_drops(paper):
+    """The policy env jumps from event to event, the SITL steps at the world rate: with the same
+    drops at the same times, both see the same fire history."""
+    sc = paper.replace(**{"fire.spotting_rate_per_s": 1e-3})
+    env_like, sitl_like = FireWorld(sc, seed=13), FireWorld(sc, seed=13)
+    drops = [(137.25, 0), (400.0, 3), (400.0, 4), (951.5, 0)]  # (time, index among live spots)
+
+    def drop(world, idx):
+        ids, xy = world.positions()
+        x, y = xy[idx % len(ids)]
+        return world.apply_drop(DropFootprint(x, y, 0.7, 120.0, 40.0))
+
+    res_env = []
+    for t, idx in drops:  # env: one jump per event
+        env_like.advance_to(t)
+        res_env.append(drop(env_like, idx))
+    env_like.advance_to(1500.0)
+    res_sitl, t, k = [], 0.0, 0
+    while t < 1500.0:  # SITL: fixed 0.5 s steps; drops land on the step where they happen
+        t = round(t + 0.25, 6)
+        while k < len(drops) and drops[k][0] <= t:
+            sitl_like.advance_to(drops[k][0])
+            res_sitl.append(drop(sitl_like, drops[k][1]))
+            k += 1
+        sitl_like.advance_to(t)
+    assert [(r.hit_ids, r.coefficients) for r in res_env] == [(r.hit_ids, r.coefficients) for r in res_sitl]
+    assert _history(env_like) == _history(sitl_like)
+    assert np.allclose(env_like.snapshot().positions, sitl_like.snapshot().positions, atol=1e-9)
+    assert sum(len(r.hit_ids) for r in res_env) >= 4
