@@ -1,0 +1,174 @@
+"""Forecasts (prediction steps only) for the TEB and the planner; Theorem 2 where it holds."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from _est_mc import NOISE, SCENARIO, ZERO_Q, K, run_mc
+from scipy.integrate import solve_ivp
+from scipy.stats import chi2
+
+from estimators import FirespotEKF, FirespotTracker, ProcessNoise, TrackerConfig
+from estimators.measurement import measurement_jacobian, simulate_detection
+from estimators.process import batch_predict, process_jacobian
+from sitl.world import SpotTruth
+
+QD = ProcessNoise.from_scenario(SCENARIO)
+QBIG = ProcessNoise(0.05, 1e-3, 2e-3, 1e-4)
+
+
+def _tracked(seed=0, n=12, qn=QBIG, alt=50.0):
+    """A tracker with one confirmed track observed from a circling scout, plus the filterpy EKF twin."""
+    rng = np.random.default_rng(seed)
+    cfg = TrackerConfig(spread_scale_m_s=K, process_noise=qn, measurement_noise=NOISE, max_position_std_m=1e6)
+    tracker = FirespotTracker(cfg)
+    ekf = None
+    for k in range(n):
+        t = 3.0 * k
+        q = np.array([400.0, 300.0]) + t * np.array([0.03, -0.04])
+        s = SpotTruth(0, q[0], q[1], 0, 0, 800.0, 800.0, 7.0, 6.0, 2.5, 0.0, -1, 0)
+        pose = (q[0] + 15 * math.cos(k), q[1] + 15 * math.sin(k), alt)
+        d = simulate_detection(s, pose, rng, NOISE, t_s=t, scout_sysid=2)
+        tracker.update(t, [d])
+        if ekf is None:
+            ekf = FirespotEKF.from_detection(d, K, qn)
+        else:
+            ekf.update_detection(d)
+    return tracker, tracker.tracks[0], ekf
+
+
+@pytest.mark.parametrize("n_steps", [1, 7, 300])
+def test_closed_form_forecast_equals_step_by_step_ekf_predict(n_steps):
+    _, tr, ekf = _tracked()
+    tau = 420.0
+    for _ in range(n_steps):
+        ekf.predict_dt(tau / n_steps)
+    np.testing.assert_allclose(tr.position_at(tau), ekf.x[:2], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(tr.position_cov_at(tau), ekf.P[:2, :2], rtol=0, atol=1e-9)
+    x, P = tr.state_at(tau)
+    np.testing.assert_allclose(x, ekf.x, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(P, ekf.P, rtol=0, atol=1e-9)
+    assert tr.t_s == 33.0  # forecasting does not move the track
+
+
+def test_covariance_grows_as_the_continuous_model_says():
+    """Integrate dP/dt = A P + P A^T + Qc (Lyapunov ODE, linearised model) with scipy: same P(tau)."""
+    _, tr, _ = _tracked(seed=1)
+    A = np.zeros((5, 5))
+    A[:2, 2:] = process_jacobian(tr.x, 1.0, K)[:2, 2:]
+    Qc = np.diag([QBIG.q_pos_m2_s, QBIG.q_pos_m2_s, *QBIG.qp])
+    sol = solve_ivp(lambda t, p: (A @ p.reshape(5, 5) + p.reshape(5, 5) @ A.T + Qc).ravel(), (0.0, 600.0),
+                    tr.P.ravel(), t_eval=[60.0, 300.0, 600.0], rtol=1e-11, atol=1e-13)
+    prev = 0.0
+    for i, tau in enumerate(sol.t):
+        np.testing.assert_allclose(tr.position_cov_at(tau), sol.y[:, i].reshape(5, 5)[:2, :2], rtol=1e-7)
+        tr_now = np.trace(tr.position_cov_at(tau))
+        assert tr_now > prev
+        prev = tr_now
+    # the large-tau growth is cubic, driven by the random walk of R, U, theta through J
+    m3 = tr._M[3]
+    big = tr.position_cov_at(1e5) / 1e15
+    np.testing.assert_allclose(big, m3, rtol=1e-3)
+
+
+def test_innovation_cov_at_is_h_p_ht_plus_gamma():
+    _, tr, ekf = _tracked(seed=2)
+    for _ in range(10):
+        ekf.predict_dt(12.0)
+    H = measurement_jacobian(ekf.x, (ekf.x[0], ekf.x[1], 60.0))
+    np.testing.assert_allclose(tr.innovation_cov_at(120.0), H @ ekf.P @ H.T + NOISE.covariance(), atol=1e-12)
+    pose = (ekf.x[0] + 30.0, ekf.x[1] - 10.0, 45.0)
+    H2 = measurement_jacobian(ekf.x, pose)
+    np.testing.assert_allclose(tr.innovation_cov_at(120.0, pose), H2 @ ekf.P @ H2.T + NOISE.covariance(), atol=1e-12)
+
+
+def test_forecast_of_removed_track_is_frozen():
+    tracker, tr, _ = _tracked(seed=3)
+    before = tr.position_cov_at(100.0)
+    tracker.mark_out(tr.id)
+    tracker.predict_to(500.0)
+    assert not tr.alive and tr.t_s == 33.0
+    np.testing.assert_array_equal(tr.position_cov_at(100.0), before)
+
+
+def _coverage(res, tau, qn, t_last):
+    Xf, Pf = batch_predict(res.X, res.P, tau, K, qn)
+    truth = res.fires.truth(t_last + tau)
+    e = Xf[:, :2] - truth[:, :2]
+    d2 = np.einsum("ri,ri->r", e, np.linalg.solve(Pf[:, :2, :2], e[:, :, None])[:, :, 0])
+    return float(np.mean(d2 <= chi2.ppf(0.95, 2)))
+
+
+def test_forecast_ellipse_coverage_world_fires():
+    """2000 runs: 15 looks 2 s apart, then the 95% ellipse 300 s ahead covers the world's fire 95 +- 2%."""
+    res = run_mc(2000, 15, 2.0, ZERO_Q, seed=21, horizon_s=28.0 + 300.0)
+    cov = _coverage(res, 300.0, ZERO_Q, 28.0)
+    print(f"coverage of the 95% ellipse at tau=300 s (world fires): {cov:.4f}")
+    assert abs(cov - 0.95) <= 0.02
+
+
+def test_forecast_ellipse_coverage_noisy_model_fires():
+    """Same with truth following the scenario's process noise and the filter using that Q."""
+    res = run_mc(2000, 15, 2.0, QD, seed=22, horizon_s=28.0 + 300.0, truth_noise=QD)
+    cov = _coverage(res, 300.0, QD, 28.0)
+    print(f"coverage of the 95% ellipse at tau=300 s (noisy-model fires): {cov:.4f}")
+    assert abs(cov - 0.95) <= 0.02
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("tau", [60.0, 900.0, 1800.0])
+def test_forecast_ellipse_coverage_long_horizons(tau):
+    res = run_mc(5000, 15, 2.0, QD, seed=23, horizon_s=28.0 + tau, truth_noise=QD)
+    cov = _coverage(res, tau, QD, 28.0)
+    print(f"coverage tau={tau}: {cov:.4f}")
+    assert abs(cov - 0.95) <= 0.015
+
+
+# ---- Theorem 2 (Sec. V-A2, Appendix A) -------------------------------------------------------
+def _visit(latency_s: float, offset=(6.0, -4.0), alt=50.0):
+    """Predict a fresh track ``latency_s`` ahead, then observe it from ``offset`` of its predicted mean."""
+    _, _, ekf = _tracked(seed=4, n=3)
+    ekf.predict_to(ekf.t_s + latency_s)
+    prior = ekf.P.copy()
+    pose = (ekf.x[0] + offset[0], ekf.x[1] + offset[1], alt)
+    # the measurement's value does not enter the covariance: observe exactly the predicted angles
+    H = measurement_jacobian(ekf.x, pose)
+    F_at_visit = process_jacobian(ekf.x, 2.0, K)
+    z = np.array([math.atan2(ekf.x[0] - pose[0], alt), math.atan2(ekf.x[1] - pose[1], alt), *ekf.x[2:]])
+    ekf.update(z, measurement_jacobian, lambda x, p: np.array([math.atan2(x[0] - p[0], p[2]),
+                                                               math.atan2(x[1] - p[1], p[2]), *x[2:]]),
+               R=NOISE.covariance(), args=(pose,), hx_args=(pose,))
+    return prior, ekf.P.copy(), H, F_at_visit
+
+
+def test_theorem2_holds_for_the_jacobians_and_the_information_gain():
+    """Where Theorem 2 holds: H depends only on the displacement and height (not on time), F only
+    on R, U, theta, and the information a visit adds, inv(P_post) - inv(P_prior) = H^T Gamma^-1 H,
+    is the same whenever the visit happens."""
+    p2, q2, H2, F2 = _visit(10.0)
+    p3, q3, H3, F3 = _visit(600.0)
+    np.testing.assert_allclose(H2, H3, rtol=1e-12)
+    np.testing.assert_allclose(F2, F3, rtol=1e-12)
+    gain2 = np.linalg.inv(q2) - np.linalg.inv(p2)
+    gain3 = np.linalg.inv(q3) - np.linalg.inv(p3)
+    expected = H2.T @ np.linalg.inv(NOISE.covariance()) @ H2
+    np.testing.assert_allclose(gain2, expected, rtol=1e-6, atol=1e-6 * np.abs(expected).max())
+    np.testing.assert_allclose(gain3, expected, rtol=1e-6, atol=1e-6 * np.abs(expected).max())
+    # ... and it is a function of the displacement: a farther visit adds less position information
+    _, _, H_far, _ = _visit(10.0, offset=(40.0, -30.0))
+    assert H_far[0, 0] < H2[0, 0] and H_far[1, 1] < H2[1, 1]
+
+
+def test_theorem2_does_not_hold_for_the_covariance_drop():
+    """Where it does not hold: the drop in covariance (trace of P_prior - P_post, the paper's
+    Eq. 14 "uncertainty drop") grows with the latency of the visit, because the prior it
+    starts from has grown (Eq. 15) -- the same observation removes more uncertainty later."""
+    drops = []
+    for lat in (10.0, 120.0, 600.0):
+        p, q, _, _ = _visit(lat)
+        drops.append(np.trace(p[:2, :2]) - np.trace(q[:2, :2]))
+    print("position-trace drop at latency 10/120/600 s:", np.round(drops, 4))
+    assert drops[0] < drops[1] < drops[2]
+    assert drops[2] > 1.5 * drops[0]
