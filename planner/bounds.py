@@ -1,0 +1,207 @@
+"""Service-time upper bounds T_UB (paper Sec. V-D, Appendix B), as pure functions.
+
+All functions return ``None`` for "no finite bound" and otherwise a finite time >= 0; they
+never return NaN or a negative time (bad or non-finite inputs give ``None``).
+
+Model of a tanker serving an ordered list (the same model the Monte Carlo tests fly):
+leg ``k`` starts where target ``k-1`` was served; the tanker first spends the leg's turning
+overhead ``o_k / v`` (Dubins length minus the straight chord, computed on the planned
+geometry), then flies straight at speed ``v`` to intercept target ``k``. With every target's
+true speed below its quantile ``zeta_k`` (probability ``>= 1 - alpha`` each, independent),
+the chained bound below holds for the whole list, hence with probability ``>= (1-alpha)^n``
+(Eq. 22 read the right way round, see PAPER_NOTES).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = [
+    "intercept_time",
+    "intercept_bound",
+    "case1_bounds",
+    "case2_bounds",
+    "expected_arrivals",
+    "spread_root",
+    "case3_bound",
+    "escape_time",
+    "clamp_to_battery",
+    "guarantee_probability",
+    "service_time_bound",
+]
+
+
+def _finite(*xs) -> bool:
+    return all(math.isfinite(x) for x in xs)
+
+
+def intercept_time(d_m, qdot_m_s, v_m_s: float) -> float | None:
+    """Exact intercept (Eq. 27, corrected): smallest ``tau > 0`` with ``|d + qdot tau| = v tau``.
+
+    ``d = q - p`` is target minus pursuer. ``None`` when the target cannot be caught.
+    """
+    dx, dy = float(d_m[0]), float(d_m[1])
+    ux, uy = float(qdot_m_s[0]), float(qdot_m_s[1])
+    v = float(v_m_s)
+    if not _finite(dx, dy, ux, uy, v) or v < 0:
+        return None
+    dd = dx * dx + dy * dy
+    if dd == 0.0:
+        return 0.0
+    du = dx * ux + dy * uy
+    a = v * v - (ux * ux + uy * uy)  # (v^2 - |qdot|^2) tau^2 - 2 d.qdot tau - |d|^2 = 0
+    if abs(a) < 1e-12 * max(v * v, 1e-300):
+        return dd / (-2.0 * du) if du < 0 else None
+    disc = du * du + a * dd
+    if disc < 0:
+        return None
+    s = math.sqrt(disc)
+    if a > 0:
+        return (du + s) / a  # the only positive root
+    # Target faster than the pursuer: both roots share a sign; the earlier one is the catch.
+    roots = [r for r in ((du + s) / a, (du - s) / a) if r > 0]
+    return min(roots) if roots else None
+
+
+def intercept_bound(dist_m: float, zeta_m_s: float, v_m_s: float) -> float | None:
+    """Conservative intercept with the alpha-quantile speed: ``tau <= |d| / (v - zeta)``."""
+    if not _finite(dist_m, zeta_m_s, v_m_s) or dist_m < 0 or zeta_m_s < 0 or v_m_s <= zeta_m_s:
+        return None
+    return dist_m / (v_m_s - zeta_m_s)
+
+
+def case1_bounds(path_lengths_m, v_m_s: float, t0_s: float = 0.0) -> np.ndarray | None:
+    """Eq. 23 per point: ``t0 +`` cumulative flown length / v (stationary targets)."""
+    lengths = np.asarray(path_lengths_m, dtype=float)
+    if not (math.isfinite(v_m_s) and v_m_s > 0) or not np.all(np.isfinite(lengths)) or np.any(lengths < 0):
+        return None
+    return t0_s + np.cumsum(lengths) / v_m_s
+
+
+def case2_bounds(chords_m, overheads_m, zetas_m_s, v_m_s: float, t0_s: float = 0.0) -> np.ndarray | None:
+    """Eq. 24-25 with chained conservative intercepts; per-point arrival bounds.
+
+    ``chords_m[k]`` = distance between the current mean positions of point k-1 and k (point
+    -1 = the tanker, which does not move), ``overheads_m[k]`` = turning overhead of leg k,
+    ``zetas_m_s[k]`` = speed quantile of point k. The distance to close on leg k is at most
+    ``chord_k + zeta_k (B_{k-1} + o_k/v) + zeta_{k-1} B_{k-1}`` (both ends have drifted).
+    ``t0_s``: the tanker waits there until then (fires drift meanwhile). Every step is
+    monotone in ``B_{k-1}``, so chaining the bounds bounds the chain.
+    """
+    if not (math.isfinite(v_m_s) and v_m_s > 0 and math.isfinite(t0_s) and t0_s >= 0):
+        return None
+    b = float(t0_s)
+    z_prev = 0.0
+    out = np.empty(len(chords_m))
+    for k, (c, o, z) in enumerate(zip(chords_m, overheads_m, zetas_m_s)):
+        start = b + o / v_m_s
+        leg = intercept_bound(c + z * start + z_prev * b, z, v_m_s)
+        if leg is None:
+            return None
+        b = start + leg
+        z_prev = z
+        out[k] = b
+    return out if np.all(np.isfinite(out)) else None
+
+
+def expected_arrivals(start_m, centres_m, velocities_m_s, overheads_m, v_m_s: float,
+                      t0_s: float = 0.0) -> np.ndarray | None:
+    """Mean-velocity chain of exact intercepts (where to aim); ``(n,)`` times or ``None``."""
+    p = np.asarray(start_m, dtype=float)
+    t = float(t0_s)
+    out = np.empty(len(centres_m))
+    for k in range(len(centres_m)):
+        t += overheads_m[k] / v_m_s
+        q = centres_m[k] + velocities_m_s[k] * t
+        tau = intercept_time(q - p, velocities_m_s[k], v_m_s)
+        if tau is None:
+            return None
+        t += tau
+        p = centres_m[k] + velocities_m_s[k] * t
+        out[k] = t
+    return out
+
+
+def spread_root(t2_s: float, a: float, b: float) -> float | None:
+    """Smallest positive root of ``z - a z (b z + 1) = T2`` (Eq. 46-48, corrected).
+
+    ``a b z^2 - (1 - a) z + T2 = 0``; the paper's ``beta = 1 + a`` and ``-beta`` are sign
+    slips (PAPER_NOTES). ``None`` when ``a >= 1`` or the discriminant is negative.
+    """
+    if not _finite(t2_s, a, b) or t2_s < 0 or a < 0 or b < 0:
+        return None
+    if a >= 1.0:
+        return None
+    one_a = 1.0 - a
+    if a * b == 0.0:
+        return t2_s / one_a
+    disc = one_a * one_a - 4.0 * a * b * t2_s
+    if disc < 0:
+        return None
+    # Citardauq form: same root as (1-a - sqrt(disc)) / (2ab) without cancellation.
+    return 2.0 * t2_s / (one_a + math.sqrt(disc))
+
+
+def case3_bound(t2_s: float, n_points: int, zeta_m_s: float, v_m_s: float, fov_width_m: float) -> float | None:
+    """Eq. 46: ``T3 = T2 + (2 n zeta T3 / v)(2 zeta T3 / W + 1)``; ``None`` = no finite bound."""
+    if not _finite(v_m_s, fov_width_m) or v_m_s <= 0 or fov_width_m <= 0:
+        return None
+    return spread_root(t2_s, 2.0 * n_points * zeta_m_s / v_m_s, 2.0 * zeta_m_s / fov_width_m)
+
+
+def escape_time(path_length_m: float, n_points: int, zeta_m_s: float, scout_speed_m_s: float,
+                fov_width_m: float) -> float | None:
+    """Eq. 29 (corrected like Eq. 48): the escape time T_max of a list.
+
+    ``delta = dL / (v_P/2 - 2 zeta (n - 1))`` (the dimensionally consistent form of Eq. 47;
+    Eq. 29's ``v(1 - 2 zeta (n-1))`` mixes a speed with 1), ``a = 2 n zeta / v_P``,
+    ``b = 2 zeta / W``. ``None`` = no finite root: the list must be cut.
+    """
+    v = scout_speed_m_s
+    if not _finite(path_length_m, v) or v <= 0:
+        return None
+    den = v / 2.0 - 2.0 * zeta_m_s * (n_points - 1)
+    if den <= 0:
+        return None
+    return spread_root(path_length_m / den, 2.0 * n_points * zeta_m_s / v, 2.0 * zeta_m_s / fov_width_m)
+
+
+def clamp_to_battery(t_ub_s: float | None, battery_s: float) -> float | None:
+    """``T_UB <- min(T_UB, remaining battery)`` (end of Sec. V-D)."""
+    if t_ub_s is None:
+        return None
+    return max(0.0, min(t_ub_s, battery_s))
+
+
+def guarantee_probability(alpha: float, n: int) -> float:
+    """``(1 - alpha)^n``: all n independent speed-quantile events hold (Eq. 22, corrected)."""
+    return (1.0 - alpha) ** n
+
+
+def service_time_bound(start_m, centres_m, zetas_m_s, speed_m_s: float, *, case: int = 2, overheads_m=None,
+                       fov_width_m: float = 84.0, battery_s: float = math.inf) -> float | None:
+    """Cheap action duration for the policy env: T_UB of visiting ``centres_m`` in order.
+
+    ``start_m`` (2,), ``centres_m`` (n,2) current mean positions, ``zetas_m_s`` (n,) speed
+    quantiles, ``overheads_m`` (n,) turning overheads (default 0: straight legs). Case 1
+    ignores ``zetas``. Clamped to ``battery_s``. ``None`` when no finite bound exists.
+    """
+    pts = np.asarray(centres_m, dtype=float).reshape(-1, 2)
+    n = len(pts)
+    if n == 0:
+        return 0.0
+    prev = np.vstack([np.asarray(start_m, dtype=float).reshape(1, 2), pts[:-1]])
+    chords = np.hypot(*(pts - prev).T)
+    over = np.zeros(n) if overheads_m is None else np.asarray(overheads_m, dtype=float)
+    zetas = np.asarray(zetas_m_s, dtype=float).reshape(n)
+    if case == 1:
+        b = case1_bounds(chords + over, speed_m_s)
+        t = None if b is None else float(b[-1])
+    else:
+        b = case2_bounds(chords, over, zetas, speed_m_s)
+        t = None if b is None else float(b[-1])
+        if case == 3 and t is not None:
+            t = case3_bound(t, n, float(zetas.max()), speed_m_s, fov_width_m)
+    return clamp_to_battery(t, battery_s)

@@ -1,0 +1,182 @@
+"""Dubins paths (shortest curvature-bounded paths) for fixed-wing tankers.
+
+No maintained Python library fits (PyPI ``dubins`` is a 2018 Cython build), so the six words
+LSL, RSR, LSR, RSL, RLR, LRL are implemented here from Shkel & Lumelsky's normalised
+formulas. Public poses are ``(e_m, n_m, heading_rad)`` with the project's compass heading
+(from north towards east); internally the maths uses the usual yaw (from east, CCW).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["DubinsPath", "dubins_shortest", "dubins_length", "dubins_to_point", "sample_path", "WORDS"]
+
+TWO_PI = 2.0 * math.pi
+WORDS = ("LSL", "RSR", "LSR", "RSL", "RLR", "LRL")
+
+
+def _mod(x: float) -> float:
+    return x - TWO_PI * math.floor(x / TWO_PI)
+
+
+def _yaw(heading_rad: float) -> float:
+    return math.pi / 2.0 - heading_rad
+
+
+def _heading(yaw: float) -> float:
+    return _mod(math.pi / 2.0 - yaw)
+
+
+@dataclass(frozen=True)
+class DubinsPath:
+    """A path: start pose, word, segment lengths in metres, radius."""
+
+    start: tuple[float, float, float]
+    word: str
+    segments_m: tuple[float, float, float]
+    radius_m: float
+
+    @property
+    def length_m(self) -> float:
+        return sum(self.segments_m)
+
+
+def _words(alpha: float, beta: float, d: float):
+    """Normalised (t, p, q) for each feasible word; lengths in units of the radius."""
+    sa, sb, ca, cb = math.sin(alpha), math.sin(beta), math.cos(alpha), math.cos(beta)
+    cab = math.cos(alpha - beta)
+    out = {}
+    p2 = 2.0 + d * d - 2.0 * cab + 2.0 * d * (sa - sb)
+    p2 = 0.0 if -1e-9 < p2 < 0.0 else p2  # a zero-length straight must not be lost to rounding
+    if p2 >= 0:
+        th = math.atan2(cb - ca, d + sa - sb)
+        out["LSL"] = (_mod(th - alpha), math.sqrt(p2), _mod(beta - th))
+    p2 = 2.0 + d * d - 2.0 * cab + 2.0 * d * (sb - sa)
+    p2 = 0.0 if -1e-9 < p2 < 0.0 else p2  # a zero-length straight must not be lost to rounding
+    if p2 >= 0:
+        th = math.atan2(ca - cb, d - sa + sb)
+        out["RSR"] = (_mod(alpha - th), math.sqrt(p2), _mod(th - beta))
+    p2 = -2.0 + d * d + 2.0 * cab + 2.0 * d * (sa + sb)
+    p2 = 0.0 if -1e-9 < p2 < 0.0 else p2  # a zero-length straight must not be lost to rounding
+    if p2 >= 0:
+        p = math.sqrt(p2)
+        th = math.atan2(-ca - cb, d + sa + sb) - math.atan2(-2.0, p)
+        out["LSR"] = (_mod(th - alpha), p, _mod(th - beta))
+    p2 = d * d - 2.0 + 2.0 * cab - 2.0 * d * (sa + sb)
+    p2 = 0.0 if -1e-9 < p2 < 0.0 else p2  # a zero-length straight must not be lost to rounding
+    if p2 >= 0:
+        p = math.sqrt(p2)
+        th = math.atan2(ca + cb, d - sa - sb) - math.atan2(2.0, p)
+        out["RSL"] = (_mod(alpha - th), p, _mod(beta - th))
+    tmp = (6.0 - d * d + 2.0 * cab + 2.0 * d * (sa - sb)) / 8.0
+    if abs(tmp) <= 1.0 + 1e-12:
+        p = _mod(TWO_PI - math.acos(max(-1.0, min(1.0, tmp))))
+        t = _mod(alpha - math.atan2(ca - cb, d - sa + sb) + p / 2.0)
+        out["RLR"] = (t, p, _mod(alpha - beta - t + p))
+    tmp = (6.0 - d * d + 2.0 * cab + 2.0 * d * (sb - sa)) / 8.0
+    if abs(tmp) <= 1.0 + 1e-12:
+        p = _mod(TWO_PI - math.acos(max(-1.0, min(1.0, tmp))))
+        t = _mod(-alpha + math.atan2(-ca + cb, d + sa - sb) + p / 2.0)
+        out["LRL"] = (t, p, _mod(beta - alpha - t + p))
+    return out
+
+
+def _all_paths(start, goal, radius_m: float):
+    x0, y0, h0 = start
+    x1, y1, h1 = goal
+    dx, dy = x1 - x0, y1 - y0
+    d = math.hypot(dx, dy) / radius_m
+    th = math.atan2(dy, dx) if d > 0 else 0.0
+    alpha = _mod(_yaw(h0) - th)
+    beta = _mod(_yaw(h1) - th)
+    return _words(alpha, beta, d)
+
+
+def dubins_shortest(start, goal, radius_m: float) -> DubinsPath:
+    """Shortest Dubins path between two poses ``(e_m, n_m, heading_rad)``."""
+    if not radius_m > 0:
+        raise ValueError(f"radius_m = {radius_m} must be positive")
+    best_w, best_seg, best_len = None, None, math.inf
+    for w, seg in _all_paths(start, goal, radius_m).items():
+        s = seg[0] + seg[1] + seg[2]
+        if s < best_len:
+            best_w, best_seg, best_len = w, seg, s
+    return DubinsPath(tuple(map(float, start)), best_w, tuple(radius_m * s for s in best_seg), float(radius_m))
+
+
+def dubins_length(start, goal, radius_m: float) -> float:
+    """Length in metres of the shortest Dubins path (no path object)."""
+    return radius_m * min(sum(s) for s in _all_paths(start, goal, radius_m).values())
+
+
+def dubins_to_point(start, point, radius_m: float) -> tuple[float, float]:
+    """Shortest path to a point with free final heading: ``(length_m, arrival_heading_rad)``.
+
+    The optimum is a turn then a straight (CS) or two opposite turns (CC) (Bui, Soueres,
+    Boissonnat, Laumond 1994); both families are evaluated in closed form.
+    """
+    x, y, h = start
+    px, py = float(point[0]), float(point[1])
+    yaw = _yaw(h)
+    r = radius_m
+    best = (math.inf, h)
+    for side in (1.0, -1.0):  # +1 left (CCW), -1 right
+        cx, cy = x - side * r * math.sin(yaw), y + side * r * math.cos(yaw)
+        psi0 = math.atan2(y - cy, x - cx)
+        rq = math.hypot(px - cx, py - cy)
+        if rq >= r:  # CS: leave the circle on the tangent through the point
+            psi_t = math.atan2(py - cy, px - cx) - side * math.acos(r / rq)
+            length = r * _mod(side * (psi_t - psi0)) + math.sqrt(max(rq * rq - r * r, 0.0))
+            if length < best[0]:
+                best = (length, _heading(psi_t + side * math.pi / 2.0))
+        if r <= rq <= 3.0 * r and rq > 0:  # CC: second circle tangent to the first, through the point
+            a = (3.0 * r * r + rq * rq) / (2.0 * rq)
+            hh = math.sqrt(max(4.0 * r * r - a * a, 0.0))
+            ux, uy = (px - cx) / rq, (py - cy) / rq
+            for sgn in (1.0, -1.0):
+                c2x, c2y = cx + a * ux - sgn * hh * uy, cy + a * uy + sgn * hh * ux
+                mx, my = (cx + c2x) / 2.0, (cy + c2y) / 2.0
+                arc1 = _mod(side * (math.atan2(my - cy, mx - cx) - psi0))
+                psi_p = math.atan2(py - c2y, px - c2x)
+                arc2 = _mod(-side * (psi_p - math.atan2(my - c2y, mx - c2x)))
+                length = r * (arc1 + arc2)
+                if length < best[0]:
+                    best = (length, _heading(psi_p - side * math.pi / 2.0))
+    if math.isinf(best[0]):  # not reached for r > 0; kept as a safe fallback
+        for hf in np.linspace(0.0, TWO_PI, 72, endpoint=False):
+            length = dubins_length(start, (px, py, float(hf)), r)
+            if length < best[0]:
+                best = (length, float(hf))
+    return best
+
+
+def _advance(x: float, y: float, yaw: float, kind: str, s: float, r: float):
+    if kind == "S":
+        return x + s * math.cos(yaw), y + s * math.sin(yaw), yaw
+    sign = 1.0 if kind == "L" else -1.0
+    phi = s / r
+    ny = yaw + sign * phi
+    return x + sign * r * (math.sin(ny) - math.sin(yaw)), y - sign * r * (math.cos(ny) - math.cos(yaw)), ny
+
+
+def sample_path(path: DubinsPath, step_m: float) -> np.ndarray:
+    """Poses ``(e_m, n_m, heading_rad)`` every ``step_m`` along the path, end included."""
+    x0, y0, h0 = path.start
+    total = path.length_m
+    n = max(int(math.ceil(total / step_m)), 1)
+    out = np.empty((n + 1, 3))
+    for i, s in enumerate(np.linspace(0.0, total, n + 1)):
+        x, y, yaw = x0, y0, _yaw(h0)
+        rest = s
+        for kind, seg in zip(path.word, path.segments_m):
+            ds = min(rest, seg)
+            x, y, yaw = _advance(x, y, yaw, kind, ds, path.radius_m)
+            rest -= ds
+            if rest <= 0:
+                break
+        out[i] = (x, y, _heading(yaw))
+    return out

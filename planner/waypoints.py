@@ -1,0 +1,188 @@
+"""The paper's waypoint-list loop (Sec. V-B to V-D): which fires, in what order, by when.
+
+``build_waypoint_list`` groups the tracks into Steiner zones, starts from the handed-over
+fire's zone (or the zone nearest the tanker), and grows the list by nearest insertion
+(re-ordered by 2-opt) while, for the whole list,
+
+* a finite T_UB exists (Case 2: v > zeta; Case 3: Eq. 48 has a root)  else ``"no_bound"``,
+* TEB <= 1 for every point at its arrival bound (insertion can delay earlier points) else ``"teb"``,
+* Case 3: T_UB of every prefix c is at most its escape time T_max^c (Eq. 28-29) else ``"escape"``,
+* the battery covers the list (and the way home with ``reserve_return``)  else ``"battery"``,
+* a retardant load is left for the point  else ``"capacity"``;
+
+it stops with ``"exhausted"`` when every zone is in. The first failing candidate is dropped
+and the list is cut there (the paper: "until the first time the TEB check fails").
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from planner import bounds
+from planner.dubins import dubins_length, dubins_to_point
+from planner.teb import zone_teb
+from planner.types import DropPoint, PlannerConfig, TankerState, WaypointPlan
+from planner.zones import steiner_zones, tour_order
+
+__all__ = ["build_waypoint_list"]
+
+
+def _compass(dx: float, dy: float) -> float:
+    return math.atan2(dx, dy) % (2.0 * math.pi)
+
+
+class _Problem:
+    """Per-call scratch: zones, their kinematics and lazily computed speed quantiles."""
+
+    def __init__(self, targets, tanker: TankerState, now_s: float, config: PlannerConfig, first_id):
+        self.targets, self.tanker, self.cfg = targets, tanker, config
+        self.delay_s = max(0.0, tanker.available_at_s - now_s)
+        self.v = tanker.speed_m_s(config.speed_source)
+        self.radius = tanker.turn_radius_m(self.v)
+        pos = np.array([t.position_m for t in targets], dtype=float).reshape(-1, 2)
+        vel = np.array([t.velocity_m_s for t in targets], dtype=float).reshape(-1, 2)
+        first = None
+        if first_id is not None:
+            first = next((i for i, t in enumerate(targets) if t.id == first_id), None)
+            if first is None:
+                raise ValueError(f"first_id {first_id} is not among the targets")
+        anchor = pos[first] if first is not None else tanker.position_m
+        seeds = np.argsort(np.hypot(*(pos - anchor).T), kind="stable")
+        if first is not None:
+            seeds = np.concatenate([[first], seeds[seeds != first]])
+        self.zones = steiner_zones(pos, config.steiner_delta_m, seeds)
+        self.fixed_first = first is not None
+        self.centres = np.array([z.centre_m for z in self.zones])
+        self.vel = np.array([vel[list(z.members)].mean(axis=0) for z in self.zones])
+        self._zeta: dict[int, float] = {}
+
+    def zeta(self, z: int) -> float:
+        """Zone speed quantile: each of m members at level ``1-(1-alpha)^(1/m)``, so the
+        zone (whose velocity is the members' mean) is within it with probability >= 1-alpha."""
+        if z not in self._zeta:
+            members = self.zones[z].members
+            a = 1.0 - (1.0 - self.cfg.alpha) ** (1.0 / len(members))
+            self._zeta[z] = max(float(self.targets[i].speed_quantile(a)) for i in members)
+        return self._zeta[z]
+
+    def geometry(self, route):
+        """Headings, flown leg lengths (Dubins), chords, overheads of a route of zones."""
+        tk = self.tanker
+        pose = (float(tk.position_m[0]), float(tk.position_m[1]), float(tk.heading_rad))
+        cs = self.centres[route]
+        k = len(route)
+        lengths, chords, headings = np.empty(k), np.empty(k), np.empty(k)
+        for i in range(k):
+            x, y = float(cs[i, 0]), float(cs[i, 1])
+            chords[i] = math.hypot(x - pose[0], y - pose[1])
+            if i + 1 < k:  # bisector heading: towards the next point, from the previous one
+                h = _compass(cs[i + 1, 0] - pose[0], cs[i + 1, 1] - pose[1])
+                lengths[i] = dubins_length(pose, (x, y, h), self.radius)
+            else:
+                lengths[i], h = dubins_to_point(pose, (x, y), self.radius)
+            headings[i] = h
+            pose = (x, y, h)
+        return lengths, chords, np.maximum(lengths - chords, 0.0), headings
+
+    def evaluate(self, route):
+        """``(reason or None, plan pieces)`` for a candidate route."""
+        cfg, n = self.cfg, len(route)
+        lengths, chords, over, headings = self.geometry(route)
+        zetas = np.array([self.zeta(z) for z in route])
+        if cfg.case == 1:
+            arr = bounds.case1_bounds(lengths, self.v, self.delay_s)
+        else:
+            arr = bounds.case2_bounds(chords, over, zetas, self.v, self.delay_s)
+        if arr is None:
+            return "no_bound", None
+        if cfg.case == 3:
+            zmax = float(zetas.max())
+            c3 = [bounds.case3_bound(float(b), n, zmax, self.v, cfg.fov_width_m) for b in arr]
+            if any(c is None for c in c3):
+                return "no_bound", None
+            arr = np.array(c3)
+            cum = np.cumsum(lengths)
+            for c in range(n):
+                t_max = bounds.escape_time(float(cum[c]), n, zmax, cfg.scout_speed_m_s, cfg.fov_width_m)
+                if t_max is None or arr[c] > t_max:
+                    return "escape", None
+        tebs = [zone_teb([self.targets[i] for i in self.zones[z].members], float(arr[j]), cfg)
+                for j, z in enumerate(route)]
+        if max(tebs) > 1.0:
+            return "teb", None
+        need = float(arr[-1]) - self.delay_s
+        home = self.tanker.home_m
+        if cfg.reserve_return and home is not None:
+            last = (float(self.centres[route[-1], 0]), float(self.centres[route[-1], 1]), float(headings[-1]))
+            need += dubins_to_point(last, (float(home[0]), float(home[1])), self.radius)[0] / self.v
+        if need > self.tanker.battery_time_left_s:
+            return "battery", None
+        exp = bounds.expected_arrivals(self.tanker.position_m, self.centres[route], self.vel[route], over,
+                                       self.v, self.delay_s)
+        if exp is None:
+            exp = arr
+        return None, (arr, np.minimum(exp, arr), tebs, headings, float(lengths.sum()))
+
+
+def _plan(prob: _Problem, route, pieces, reason) -> WaypointPlan:
+    tk, cfg = prob.tanker, prob.cfg
+    if not route:
+        return WaypointPlan((), None if reason == "no_bound" else 0.0, 1.0, reason, (), 0.0, tk.id)
+    arr, exp, tebs, headings, length = pieces
+    pts = []
+    order: list[int] = []
+    for j, z in enumerate(route):
+        aim = prob.centres[z] + prob.vel[z] * exp[j]
+        ids = tuple(int(prob.targets[i].id) for i in prob.zones[z].members)
+        order.extend(ids)
+        pts.append(DropPoint(float(aim[0]), float(aim[1]), ids, float(arr[j]), float(tebs[j]),
+                             float(exp[j]), float(headings[j])))
+    return WaypointPlan(tuple(pts), float(arr[-1]), bounds.guarantee_probability(cfg.alpha, len(route)),
+                        reason, tuple(order), length, tk.id)
+
+
+def build_waypoint_list(targets, tanker: TankerState, *, now_s: float = 0.0, config: PlannerConfig | None = None,
+                        first_id: int | None = None) -> WaypointPlan:
+    """Build one tanker's waypoint list from the tracks (see the module docstring).
+
+    ``targets``: ``PlannerTarget``s whose estimates refer to ``now_s``; ``first_id``: the fire
+    the scout handed over, kept as the first stop. Times in the plan are seconds after
+    ``now_s`` and include waiting until ``tanker.available_at_s``. A plan with zero points is
+    a valid answer (the first point failed: recruit another tanker).
+    """
+    cfg = config or PlannerConfig()
+    targets = list(targets)
+    if not targets:
+        return WaypointPlan((), 0.0, 1.0, "exhausted", (), 0.0, tanker.id)
+    prob = _Problem(targets, tanker, now_s, cfg, first_id)
+    cap = tanker.loads_remaining if cfg.max_points is None else min(tanker.loads_remaining, cfg.max_points)
+    if cap <= 0:
+        return _plan(prob, [], None, "capacity")
+    nz = len(prob.zones)
+    if prob.fixed_first:
+        first = 0
+    else:
+        first = int(np.argmin(np.hypot(*(prob.centres - tanker.position_m).T)))
+    route, pieces = [], None
+    dmin = np.full(nz, np.inf)
+    left = np.ones(nz, dtype=bool)
+    cand = first
+    while True:
+        trial = route + [cand]
+        if len(trial) >= 2:
+            start = tanker.position_m
+            sub = tour_order(start, prob.centres[trial], fixed_first=prob.fixed_first)
+            trial = [trial[i] for i in sub]
+        reason, got = prob.evaluate(trial)
+        if reason is not None:
+            return _plan(prob, route, pieces, reason)
+        route, pieces = trial, got
+        left[cand] = False
+        if not left.any():
+            return _plan(prob, route, pieces, "exhausted")
+        if len(route) >= cap:
+            return _plan(prob, route, pieces, "capacity")
+        dmin = np.minimum(dmin, np.hypot(*(prob.centres - prob.centres[cand]).T))
+        cand = int(np.argmin(np.where(left, dmin, np.inf)))
