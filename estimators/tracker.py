@@ -13,8 +13,9 @@ One cycle (:meth:`FirespotTracker.update`):
    over starts a tentative track (inverse model);
 3. duplicate tracks (state difference within ``chi2(merge_probability, 5)`` of ``P_i + P_j``)
    are merged into the older id;
-4. misses: a track whose predicted position lies well inside the footprint of a scout that
-   looked (``scout_poses``, or :meth:`report_no_detection`) but got no detection counts a miss;
+4. misses: a scout that looked (each scan's own pose; ``scout_poses`` for scouts without
+   detections; :meth:`report_no_detection`) and did not detect a track adds the probability that
+   the track lies inside its footprint to the track's misses;
    ``miss_limit_tentative`` / ``miss_limit_confirmed`` misses in a row remove it (the fire is
    out, or it was clutter); a track whose position std exceeds ``max_position_std_m`` is
    removed as useless;
@@ -32,6 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
+from scipy.special import ndtr
 from scipy.stats import chi2
 
 from .measurement import DIM_Z, Detection, MeasurementNoise, initial_state_from_detection, wrap_angle
@@ -184,23 +186,29 @@ class FirespotTracker:
             else:
                 good.append((i, d))
         touched: set[int] = set()
+        looked: set[int] = set()
         good.sort(key=lambda p: (p[1].t_s, p[1].scout_sysid))
-        for _, scan in itertools.groupby(good, key=lambda p: (p[1].t_s, p[1].scout_sysid)):
+        for (_, sysid), scan in itertools.groupby(good, key=lambda p: (p[1].t_s, p[1].scout_sysid)):
             scan = list(scan)
             self.predict_to(scan[0][1].t_s)
             ids = self._process_scan([d for _, d in scan])
             for (i, _), tid in zip(scan, ids):
                 out[i] = tid
             touched.update(ids)
+            # the scan itself says where the scout looked: tracks there that it did not see missed
+            pose = scan[0][1].scout_enu
+            self._count_misses(pose, self.cfg.footprint_radius_m(pose[2]), set(ids))
+            looked.add(sysid)
         self.predict_to(t_s)
         if touched:
             remap = self._merge_duplicates(touched)
             out = [remap.get(tid, tid) if tid is not None else None for tid in out]
             touched = {remap.get(tid, tid) for tid in touched}
         if scout_poses is not None:
-            poses = scout_poses.values() if isinstance(scout_poses, dict) else scout_poses
-            for pose in poses:
-                self._count_misses(pose, self.cfg.footprint_radius_m(pose[2]), touched)
+            items = scout_poses.items() if isinstance(scout_poses, dict) else ((None, p) for p in scout_poses)
+            for sysid, pose in items:
+                if sysid not in looked:  # scouts with detections this cycle were counted per scan
+                    self._count_misses(pose, self.cfg.footprint_radius_m(pose[2]), touched)
         self._drop_uncertain()
         return out
 
@@ -350,19 +358,22 @@ class FirespotTracker:
         return remap
 
     def _count_misses(self, pose, radius_m: float, touched: set[int]) -> list[int]:
+        """A look from ``pose`` that did not detect a track adds P(track inside the footprint) to its
+        misses (so tracks near the edge or very uncertain ones count less); too many -> removed."""
         if not self._tracks:
             return []
-        pos_std = np.sqrt(np.maximum(self._P[:, 0, 0], self._P[:, 1, 1]))
+        a, b, c = self._P[:, 0, 0], self._P[:, 0, 1], self._P[:, 1, 1]
+        pos_std = np.sqrt(0.5 * (a + c) + np.sqrt(0.25 * (a - c) ** 2 + b * b))
         dist = np.hypot(self._X[:, 0] - pose[0], self._X[:, 1] - pose[1])
-        inside = np.nonzero(dist + 2.0 * pos_std <= radius_m)[0]
+        p_in = ndtr((radius_m - dist) / pos_std)
         dead = set()
-        for i in inside:
+        for i in np.nonzero(p_in > 0.05)[0]:
             tr = self._tracks[i]
             if tr.id in touched:
                 continue
-            tr.misses += 1
+            tr.misses += float(p_in[i])
             limit = self.cfg.miss_limit_confirmed if tr.confirmed else self.cfg.miss_limit_tentative
-            if tr.misses >= limit:
+            if tr.misses >= limit - 1e-9:
                 dead.add(tr.id)
         if dead:
             self._remove(dead, "missed")
