@@ -145,7 +145,8 @@ class McapScan:
 
     def _cut(self, offset: int, why: str) -> None:
         self.status.truncated = True
-        self.status.detail = f"truncated at byte {offset} of {self.status.size_bytes}: {why}"
+        self.status.detail = (f"the file ends at byte {self.status.size_bytes}, inside or after the record at "
+                              f"byte {offset}: {why}")
 
     def messages(self) -> Iterator[RawMessage]:
         buf = self._open()
@@ -169,8 +170,8 @@ class McapScan:
             if end > n:
                 if op == Opcode.CHUNK:
                     yield from self._chunk(mv, body, n, complete=False)
-                self._cut(pos, f"{Opcode(op).name if op in Opcode._value2member_map_ else op} record "
-                               f"of {length} bytes is cut after {n - body}")
+                name = Opcode(op).name if op in Opcode._value2member_map_ else f"opcode {op}"
+                self._cut(pos, f"its {name} record of {length} bytes is cut after {n - body}")
                 break
             if op == Opcode.CHUNK:
                 yield from self._chunk(mv, body, end, complete=True)

@@ -302,7 +302,7 @@ class _Sim:
     # ---------------------------------------------------------------- publishing
     def _publish(self, t: float) -> None:
         for e in self.world.events[self.n_events_written:]:
-            self.out.write(topics.TOPIC_TRUTH_EVENTS, {"t": t, "kind": e.kind, "spot_id": e.spot_id,
+            self.out.write(topics.TOPIC_TRUTH_EVENTS, {"t": e.t_s, "kind": e.kind, "spot_id": e.spot_id,
                                                           "detail": e.detail, "intensity_kw_m": e.intensity_kw_m})
         self.n_events_written = len(self.world.events)
         if t >= self.next_state_t:
@@ -398,9 +398,10 @@ def write_synthetic_run(log_dir: str | Path, scenario: str | Scenario = "test", 
         t = k * dt_s
         sim.step(t, dt_s)
         if sim.world.all_out() and all_out_t is None:
-            out.write(topics.TOPIC_TRUTH_EVENTS, {"t": t, "kind": "all_out", "spot_id": -1, "detail": "",
-                                                     "intensity_kw_m": 0.0})
-            tail_until, all_out_t = (t + 5.0 if stop_when_out else math.inf), t
+            all_out_t = max((e.t_s for e in sim.world.events if e.kind == "out"), default=t)
+            out.write(topics.TOPIC_TRUTH_EVENTS, {"t": all_out_t, "kind": "all_out", "spot_id": -1, "detail": "",
+                                                  "intensity_kw_m": 0.0})
+            tail_until = t + 5.0 if stop_when_out else math.inf
         if t >= t_end or t >= tail_until:
             break
         k += 1
