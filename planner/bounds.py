@@ -92,6 +92,9 @@ def case2_bounds(chords_m, overheads_m, zetas_m_s, v_m_s: float, t0_s: float = 0
     """
     if not (math.isfinite(v_m_s) and v_m_s > 0 and math.isfinite(t0_s) and t0_s >= 0):
         return None
+    arrs = [np.asarray(x, dtype=float) for x in (chords_m, overheads_m, zetas_m_s)]
+    if not all(np.all(np.isfinite(a)) and np.all(a >= 0) for a in arrs):
+        return None
     b = float(t0_s)
     z_prev = 0.0
     out = np.empty(len(chords_m))

@@ -1,0 +1,118 @@
+"""Monte Carlo: T_UB covers the true service time with frequency >= (1 - alpha)^n, per case.
+
+The fires' true velocities are drawn from the tracks' posteriors; the tanker flies the planned
+route at its planning speed: on each leg it spends the leg's turning overhead (Dubins length
+minus chord on the planned geometry), then flies straight to intercept the zone's true
+centroid (solved here by bisection, not by the planner's closed form). In Case 3 it then
+covers the grown fire (Eq. 42 with the true velocity components) while following it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from planner import LinearGaussianTarget, PlannerConfig, TankerState, build_waypoint_list
+from planner.dubins import dubins_length, dubins_shortest, dubins_to_point, sample_path
+
+SAMPLES = 4000
+
+
+def _targets(rng, n_zones, pair=True, vel=(0.8, 0.3), vel_var=0.05, jitter=0.2):
+    out, k = [], 0
+    for z in range(n_zones):
+        c = np.array([250.0 * (z + 1), 150.0 * ((-1) ** z) + 600.0])
+        members = [c, c + (8.0, 5.0)] if (pair and z == 1) else [c]
+        for m in members:
+            v = np.array(vel) + rng.normal(0, jitter, 2)
+            out.append(LinearGaussianTarget(k, m, v, np.eye(2), np.eye(2) * vel_var, 0.01))
+            k += 1
+    return out
+
+
+def _tanker(speed, radius):
+    return TankerState(1, (0.0, 0.0), 0.5, 0.7 * speed, 1.3 * speed, speed, speed / radius, radius, 8, 1e5)
+
+
+def _legs(plan, targets, tk, radius):
+    """Per-point (zone member indices, centre now, turning overhead) on the planned geometry."""
+    by_id = {t.id: i for i, t in enumerate(targets)}
+    pose = (*tk.position_m, tk.heading_rad)
+    out = []
+    for k, p in enumerate(plan.points):
+        idx = [by_id[i] for i in p.track_ids]
+        from planner.zones import min_enclosing_circle
+        c = min_enclosing_circle(np.array([targets[i].position_m for i in idx]))[0]
+        if k + 1 < plan.n_points:
+            length = dubins_length(pose, (c[0], c[1], p.heading_rad), radius)
+        else:
+            length = dubins_to_point(pose, c, radius)[0]
+        out.append((idx, c, length - math.hypot(c[0] - pose[0], c[1] - pose[1])))
+        pose = (c[0], c[1], p.heading_rad)
+    return out
+
+
+def _true_times(plan, targets, tk, speed, radius, rng, spread_w=None):
+    """Vectorised true service time to the last point for SAMPLES velocity draws."""
+    vs = np.stack([rng.multivariate_normal(t.velocity_m_s, t.velocity_cov, SAMPLES) for t in targets], axis=1)
+    pos = np.tile(tk.position_m, (SAMPLES, 1))
+    t = np.zeros(SAMPLES)
+    for idx, c, over in _legs(plan, targets, tk, radius):
+        u = vs[:, idx].mean(axis=1)  # the zone centroid moves with its members' mean velocity
+        t = t + max(over, 0.0) / speed
+        lo = np.zeros(SAMPLES)
+        hi = np.full(SAMPLES, 1e6)
+        for _ in range(80):  # g(tau) = v tau - |q(t + tau) - p| is increasing (|u| < v)
+            mid = 0.5 * (lo + hi)
+            q = c + u * (t + mid)[:, None]
+            ok = speed * mid >= np.hypot(*(q - pos).T)
+            hi = np.where(ok, mid, hi)
+            lo = np.where(ok, lo, mid)
+        t = t + hi
+        if spread_w is not None:  # cover the grown fire: ceil(2|ux| T / W) passes of 2|uy| T
+            t = t + np.ceil(2 * np.abs(u[:, 0]) * t / spread_w) * 2 * np.abs(u[:, 1]) * t / speed
+        pos = c + u * t[:, None]
+    return t
+
+
+@pytest.mark.parametrize("case,alpha", [(2, 0.05), (2, 0.3), (3, 0.05), (3, 0.3)])
+def test_moving_targets_coverage(case, alpha):
+    rng = np.random.default_rng(10 + case)
+    if case == 2:
+        targets, speed, width = _targets(rng, 4), 6.0, 30.0
+    else:  # spreading fires: slower, or Eq. 48 has no root for any useful list
+        targets, speed, width = _targets(rng, 4, vel=(0.1, 0.05), vel_var=0.002, jitter=0.03), 12.0, 300.0
+    radius = 15.0
+    tk = _tanker(speed, radius)
+    cfg = PlannerConfig(case=case, alpha=alpha, teb_radius_m=1000.0, fov_width_m=width, scout_speed_m_s=20.0)
+    plan = build_waypoint_list(targets, tk, config=cfg)
+    assert plan.n_points >= 3
+    assert any(len(p.track_ids) == 2 for p in plan.points)
+    true = _true_times(plan, targets, tk, speed, radius, rng, spread_w=width if case == 3 else None)
+    cover = np.mean(true <= plan.t_ub_s)
+    assert cover >= plan.guarantee == pytest.approx((1 - alpha) ** plan.n_points)
+    # The test has teeth: the mean-velocity arrival is not a bound.
+    if case == 2:
+        assert np.mean(true <= plan.points[-1].expected_arrival_s) < 0.9
+
+
+def test_stationary_case1_is_the_flown_dubins_length():
+    rng = np.random.default_rng(5)
+    targets = [LinearGaussianTarget(i, p, (0.0, 0.0), np.eye(2), np.zeros((2, 2)))
+               for i, p in enumerate(rng.uniform(200, 1200, (5, 2)))]
+    speed, radius = 60.0, 150.0
+    tk = _tanker(speed, radius)
+    plan = build_waypoint_list(targets, tk, config=PlannerConfig(case=1, steiner_delta_m=1.0))
+    assert plan.n_points == 5
+    pose = (*tk.position_m, tk.heading_rad)
+    flown = 0.0
+    for p in plan.points:  # fly every leg as sampled poses; the last leg's heading is the plan's
+        goal = (p.e_m, p.n_m, p.heading_rad)
+        pts = sample_path(dubins_shortest(pose, goal, radius), 1.0)
+        flown += np.hypot(*np.diff(pts[:, :2], axis=0).T).sum()
+        pose = goal
+    assert flown / speed <= plan.t_ub_s
+    assert flown / speed == pytest.approx(plan.t_ub_s, rel=1e-3)
+    assert plan.path_length_m == pytest.approx(flown, rel=1e-3)
