@@ -19,14 +19,15 @@ import math
 import numpy as np
 
 from .autopilot.copter import CopterAutopilot
-from .autopilot.guidance import NavState
+from .autopilot.guidance import NavState, clip, drop_footprint
+from .autopilot.plane import PlaneAutopilot
 from .battery import Battery, BatteryConfig
 from .geo import LocalFrame
-from .jsbsim_props import FT_M, Nodes, P, load_fdm
+from .jsbsim_props import FT_M, KG_LBS, Nodes, P, load_fdm, quiet_stdio, tanker_model_dir
 from .scenario import Scenario
-from .vehicle_api import CopterMode, MissionItem, VehicleEvent
+from .vehicle_api import CopterMode, MissionItem, PlaneMode, VehicleEvent
 
-__all__ = ["ScoutVehicle", "TankerVehicle", "make_team", "SCOUT_REST_AGL_M"]
+__all__ = ["ScoutVehicle", "TankerVehicle", "make_team", "holding_radius_m", "SCOUT_REST_AGL_M"]
 
 #: F450 CG height above ground when resting on its gear (measured: 0.4944 ft).
 SCOUT_REST_AGL_M = 0.4944 * FT_M
@@ -330,9 +331,152 @@ class ScoutVehicle(_JSBSimVehicle):
         return CopterMode.NAMES.get(self.ap.mode, str(self.ap.mode))
 
 
-class TankerVehicle(_JSBSimVehicle):  # filled in below (plane autopilot)
+class TankerVehicle(_JSBSimVehicle):
+    """A C130 airtanker, airborne at ``start_enu_m`` (east, north, up above home).
+
+    It starts in the air, armed, in LOITER around its airbase: a C130 take-off roll and climb
+    would dominate the demo's wall time and are not what the paper studies (it schedules drops,
+    not take-offs). ``airborne=False`` is rejected for that reason.
+    """
+
     kind = "tanker"
-    mav_type = 1
+    mav_type = 1  # MAV_TYPE_FIXED_WING
+
+    def __init__(self, sysid: int, scenario: Scenario, start_enu_m, heading_deg: float = 0.0,
+                 airborne: bool = True, params: dict[str, float] | None = None):
+        if not airborne:
+            raise ValueError("TankerVehicle starts airborne only (no C130 take-off in the SITL; see docs/FLIGHT.md)")
+        tk = scenario.tankers
+        frame = LocalFrame.from_site(scenario.site)
+        e, n = float(start_enu_m[0]), float(start_enu_m[1])
+        u = float(start_enu_m[2]) if len(start_enu_m) > 2 and start_enu_m[2] else tk.altitude_m
+        lat, lon, _ = frame.to_latlon(e, n)
+        fdm = load_fdm("C130", scenario.sim.jsbsim_rate_hz, tanker_model_dir(tk.capacity_drops, tk.load_mass_kg))
+        for k, v in {
+            "ic/lat-geod-deg": lat, "ic/long-gc-deg": lon,
+            "ic/terrain-elevation-ft": frame.alt0_m / FT_M, "ic/h-agl-ft": u / FT_M,
+            "ic/psi-true-deg": heading_deg, "ic/vt-fps": tk.cruise_speed_m_s / FT_M, "ic/gamma-deg": 0.0,
+        }.items():
+            fdm[k] = v
+        nodes = Nodes(fdm)
+        nodes.set(P.gear, 0.0)
+        nodes.set(P.flaps, 0.5)  # 15 deg: CL margin for 40 deg banks at 60 m/s with a full load
+        fdm.run_ic()
+        nodes.set(P.fuel_freeze, 1.0)  # endurance is the battery model's job; mass is the retardant's
+        nodes.set(P.set_running, -1.0)
+        trim_thr = _trim(fdm, nodes)
+        home = (scenario.site.airbase_e_m, scenario.site.airbase_n_m)
+        ap = PlaneAutopilot(frame, scenario.sim.autopilot_rate_hz, home, params)
+        ap.set_param("AIRSPEED_CRUISE", tk.cruise_speed_m_s)
+        ap.params["ARSPD_FBW_MIN"] = tk.v_min_m_s
+        ap.params["ARSPD_FBW_MAX"] = tk.v_max_m_s
+        ap.params["LIM_ROLL_CD"] = tk.bank_max_deg * 100.0
+        ap.params["ALT_HOLD_RTL"] = tk.altitude_m * 100.0
+        ap.params["TRIM_THROTTLE"] = round(100.0 * trim_thr, 1)
+        ap.params["WP_LOITER_RAD"] = holding_radius_m(tk)
+        ap.tgt_alt = u
+        battery = Battery(BatteryConfig(endurance_s=tk.battery_s, nominal_throttle=max(trim_thr, 0.1),
+                                        capacity_mah=ap.params["BATT_CAPACITY"], cells=7, exponent=1.0,
+                                        idle_fraction=0.2))
+        super().__init__(sysid, scenario, fdm, ap, battery)
+        ap._loiter_at(home[0], home[1], ap.params["WP_LOITER_RAD"])
+        self._loads = tk.capacity_drops
+        self._load_lbs = tk.load_mass_kg * KG_LBS
+        self._nd_cmd = [self.nodes.node(p) for p in (P.aileron, P.elevator, P.rudder)]
+        self._nd_thr = [self.nodes.node(P.throttle_n(i)) for i in range(4)]
+        self._nd_mass = [self.nodes.node(P.pointmass_lbs(i)) for i in range(tk.capacity_drops)]
+        self._rtl_home_s = 0.0
+        self.drops: list = []  # every footprint this tanker released (for tests and logs)
+
+    def _apply(self, ap: PlaneAutopilot) -> None:
+        ail, ele, rud, thr = ap.out
+        n_ail, n_ele, n_rud = self._nd_cmd
+        n_ail.set_double_value(ail)
+        n_ele.set_double_value(ele)
+        n_rud.set_double_value(rud)
+        for nd in self._nd_thr:
+            nd.set_double_value(thr)
+
+    def _after_tick(self, s: NavState, dt: float) -> None:
+        ap = self.ap
+        if s.agl_m <= 0.0:
+            self._crash("Crash: hit the ground")
+            return
+        while ap.pending_drops > 0:
+            ap.pending_drops -= 1
+            self._release(s)
+        # RTL reload: circling the airbase for reload_time_s stands for land, reload, take off
+        if ap.mode == PlaneMode.RTL and ap.loiter_center == ap.home and ap._on_circle(s):
+            self._rtl_home_s += dt
+            if self._rtl_home_s >= self.scenario.tankers.reload_time_s and (
+                    self._loads < self.scenario.tankers.capacity_drops or self.battery.fraction < 0.999):
+                self._reload()
+        else:
+            self._rtl_home_s = 0.0
+
+    def _release(self, s: NavState) -> None:
+        if self._loads <= 0:
+            self.ap.say("Drop: no retardant left", 4)
+            return
+        self._loads -= 1
+        self._nd_mass[self._loads].set_double_value(0.0)
+        tk = self.scenario.tankers
+        fp = drop_footprint(s.e_m, s.n_m, max(s.agl_m, 0.0), s.ve_m_s, s.vn_m_s, tk.drop_length_m, tk.drop_width_m)
+        self.drops.append(fp)
+        self.ap.emit("drop", seq=self.ap.current_seq, footprint=fp)
+        self.ap.say(f"Drop {tk.capacity_drops - self._loads}/{tk.capacity_drops} released")
+
+    def _reload(self) -> None:
+        for nd in self._nd_mass:
+            nd.set_double_value(self._load_lbs)
+        self._loads = self.scenario.tankers.capacity_drops
+        self.battery.refill()
+        self._rtl_home_s = 0.0
+        self.ap.say(f"Reloaded {self._loads} loads, refuelled")
+
+    def do_set_servo(self, channel: int, pwm: float) -> int:
+        """DO_SET_SERVO as a command (COMMAND_LONG) rather than a mission item; releases at once."""
+        return self.ap.do_set_servo(channel, pwm)
+
+    @property
+    def loads_remaining(self) -> int:
+        return self._loads
+
+    @property
+    def mass_kg(self) -> float:
+        return self.nodes.get(P.weight_lbs) / KG_LBS
+
+    @property
+    def throttle_pct(self) -> float:
+        return 100.0 * self.ap.out[3]
+
+    @property
+    def mode_name(self) -> str:
+        return PlaneMode.NAMES.get(self.ap.mode, str(self.ap.mode))
+
+
+def _trim(fdm, nodes: Nodes) -> float:
+    """Straight-and-level trim at the initial conditions; returns the trim throttle.
+
+    JSBSim's trim can fail (it raises); the autopilot's integrators then absorb the error, so
+    fall back to a typical trim instead of refusing to start.
+    """
+    try:
+        with quiet_stdio():
+            fdm["simulation/do_simple_trim"] = 1
+        return clip(nodes.get(P.throttle_n(0)), 0.05, 1.0)
+    except Exception:  # noqa: BLE001 - jsbsim.TrimFailureError and friends
+        for i in range(4):
+            nodes.set(P.throttle_n(i), 0.5)
+        nodes.set(P.pitch_trim, -0.2)
+        return 0.5
+
+
+def holding_radius_m(tankers) -> float:
+    """Loiter radius of a tanker: 600 m or 15 % above its minimum turn radius at cruise, if larger."""
+    v = tankers.cruise_speed_m_s
+    r_min = v * v / (9.80665 * math.tan(math.radians(tankers.bank_max_deg)))
+    return float(max(600.0, math.ceil(1.15 * r_min / 10.0) * 10.0))
 
 
 def make_team(scenario: Scenario) -> list:
@@ -345,4 +489,14 @@ def make_team(scenario: Scenario) -> list:
         else:
             off = (10.0 * i, 0.0)  # default: a row 10 m apart going east from home
         team.append(ScoutVehicle(len(team) + 1, scenario, (float(off[0]), float(off[1]), 0.0)))
+    tk = scenario.tankers
+    if tk.count:
+        ce, cn = scenario.site.airbase_e_m, scenario.site.airbase_n_m
+        radius = holding_radius_m(tk)
+        for i in range(tk.count):
+            # evenly spaced on the airbase's holding circle, flying it clockwise
+            ang = 2.0 * math.pi * i / tk.count
+            start = (ce + radius * math.sin(ang), cn + radius * math.cos(ang), tk.altitude_m)
+            heading = (math.degrees(ang) + 90.0) % 360.0
+            team.append(TankerVehicle(len(team) + 1, scenario, start, heading_deg=heading))
     return team

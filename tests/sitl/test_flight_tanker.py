@@ -1,0 +1,178 @@
+"""Tanker flight with real JSBSim (adapted C130) and our plane autopilot: holding pattern,
+a 4-waypoint AUTO mission with return, GUIDED, and retardant drops applied to the fire world.
+Claims are checked on the flown trajectory, on JSBSim's own mass, and on a twin FireWorld."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sitl.autopilot.guidance import retardant_throw_m
+from sitl.geo import LocalFrame
+from sitl.scenario import load_scenario
+from sitl.vehicle_api import DROP_SERVO_CHANNEL, DROP_SERVO_PWM_RELEASE, MavResult, MissionItem, PlaneMode, SimVehicle
+from sitl.vehicles import TankerVehicle, holding_radius_m, make_team
+from sitl.world import FireWorld
+
+pytest.importorskip("jsbsim")
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return load_scenario("test")
+
+
+def _wp(frame, seq, cmd, e=0.0, n=0.0, alt=0.0, **kw):
+    if e == 0.0 and n == 0.0:
+        x = y = 0
+    else:
+        lat, lon, _ = frame.to_latlon(e, n)
+        x, y = int(round(lat * 1e7)), int(round(lon * 1e7))
+    return MissionItem(seq=seq, command=cmd, x=x, y=y, z=alt, **kw)
+
+
+def _fly(v, t_end_s, dt_s=0.5, until=None, events=None):
+    rows = []
+    t = v.t_s
+    while t < t_end_s:
+        t = min(t + dt_s, t_end_s)
+        v.step_to(t)
+        rows.append((v.t_s, *v.position_enu_m, v.airspeed_m_s, v.attitude_rad[0]))
+        if events is not None:
+            events.extend(v.pop_events())
+        if until is not None and until(v):
+            break
+    return np.array(rows)
+
+
+def test_team_layout_and_holding_pattern(scenario):
+    team = make_team(scenario)
+    assert [v.sysid for v in team] == [1, 2] and [v.kind for v in team] == ["scout", "tanker"]
+    tk = team[1]
+    assert isinstance(tk, SimVehicle) and tk.mav_type == 1
+    assert tk.armed and tk.landed_state == 2 and tk.custom_mode == PlaneMode.LOITER
+    assert tk.loads_remaining == scenario.tankers.capacity_drops
+    c = np.array([scenario.site.airbase_e_m, scenario.site.airbase_n_m])
+    r = holding_radius_m(scenario.tankers)
+    tr = _fly(tk, 90.0)
+    late = tr[tr[:, 0] > 40.0]
+    radius = np.hypot(late[:, 1] - c[0], late[:, 2] - c[1])
+    assert np.abs(radius - r).max() < 0.1 * r
+    assert np.abs(late[:, 3] - scenario.tankers.altitude_m).max() < 15.0
+    assert np.abs(late[:, 4] - scenario.tankers.cruise_speed_m_s).max() < 5.0
+    assert np.degrees(np.abs(tr[:, 5])).max() <= scenario.tankers.bank_max_deg + 3.0
+
+
+def test_four_waypoint_mission_passes_within_50m_and_returns(scenario):
+    frame = LocalFrame.from_site(scenario.site)
+    base = (scenario.site.airbase_e_m, scenario.site.airbase_n_m)
+    # start heading north on the first leg's line, 1.5 km south of waypoint 1
+    wps = [(0.0, 1500.0), (2000.0, 1500.0), (2000.0, -500.0), (0.0, -500.0)]
+    v = TankerVehicle(2, scenario, (0.0, 0.0, 120.0), heading_deg=0.0)
+    items = [_wp(frame, 0, 16, *base, 0.0)] + [_wp(frame, i + 1, 16, e, n, 120.0) for i, (e, n) in enumerate(wps)]
+    v.set_mission(items)
+    assert v.set_mode(PlaneMode.AUTO) == MavResult.ACCEPTED
+    events = []
+    tr = _fly(v, 400.0, events=events, until=lambda x: x.custom_mode == PlaneMode.RTL)
+    for e, n in wps:
+        d = np.hypot(tr[:, 1] - e, tr[:, 2] - n).min()
+        assert d < 50.0, f"closest approach to ({e}, {n}) was {d:.0f} m"
+    assert [ev.seq for ev in events if ev.kind == "item_reached"] == [1, 2, 3, 4]
+    assert v.custom_mode == PlaneMode.RTL  # ArduPlane: mission end -> RTL
+    # ... and it comes back to circle the airbase
+    tr = _fly(v, v.t_s + 200.0, until=lambda x: math.hypot(x.position_enu_m[0] - base[0],
+                                                              x.position_enu_m[1] - base[1]) < 800.0)
+    d_base = math.hypot(tr[-1, 1] - base[0], tr[-1, 2] - base[1])
+    assert d_base < 800.0
+    assert np.abs(tr[:, 3] - 120.0).max() < 20.0
+
+
+def test_guided_goto_then_loiter_there(scenario):
+    v = TankerVehicle(2, scenario, (0.0, 0.0, 120.0), heading_deg=90.0)
+    assert v.goto(1000.0, 1000.0, 150.0) == MavResult.FAILED  # not in GUIDED
+    assert v.set_mode(PlaneMode.GUIDED) == MavResult.ACCEPTED
+    assert v.goto(1500.0, 1500.0, 150.0) == MavResult.ACCEPTED
+    tr = _fly(v, 180.0)
+    late = tr[tr[:, 0] > 120.0]
+    r = np.hypot(late[:, 1] - 1500.0, late[:, 2] - 1500.0)
+    assert np.abs(r - v.params["WP_LOITER_RAD"]).max() < 100.0
+    assert abs(late[-1, 3] - 150.0) < 10.0
+
+
+def _drop_mission(frame, fire_xy, throw_m, lead_m=900.0):
+    """North-bound run: release point one throw short of the fire, then a far point for a miss."""
+    fx, fy = fire_xy
+    b = (fx, fy - throw_m)
+    c = (fx, fy + 1500.0)
+    return [
+        _wp(frame, 0, 16, fx, fy - 5000.0, 0.0),
+        _wp(frame, 1, 16, *b, 120.0, param2=10.0),
+        _wp(frame, 2, 183, param1=DROP_SERVO_CHANNEL, param2=DROP_SERVO_PWM_RELEASE),
+        _wp(frame, 3, 16, *c, 120.0),
+        _wp(frame, 4, 183, param1=DROP_SERVO_CHANNEL, param2=DROP_SERVO_PWM_RELEASE),
+        _wp(frame, 5, 183, param1=DROP_SERVO_CHANNEL, param2=1100.0),  # servo low: no release
+    ]
+
+
+def test_drop_over_fire_cuts_intensity_and_drop_elsewhere_does_not(scenario):
+    frame = LocalFrame.from_site(scenario.site)
+    world, twin = FireWorld(scenario), FireWorld(scenario)  # twin: same seed, never hit
+    sid = world.alive_ids()[0]
+    spot = world.spot(sid)
+    v0 = scenario.tankers.cruise_speed_m_s
+    throw = retardant_throw_m(v0, scenario.tankers.altitude_m)
+    lead = 900.0
+    t_run = (lead - throw) / v0  # ~ time to the release point
+    fire_xy = (spot.x_m + spot.vx_m_s * t_run, spot.y_m + spot.vy_m_s * t_run)
+    start = (fire_xy[0], fire_xy[1] - lead, 120.0)
+    v = TankerVehicle(2, scenario, start, heading_deg=0.0)
+    mass0 = v.mass_kg
+    v.set_mission(_drop_mission(frame, fire_xy, throw))
+    assert v.set_mode(PlaneMode.AUTO) == MavResult.ACCEPTED
+    events = []
+    _fly(v, 120.0, events=events, until=lambda x: x.custom_mode == PlaneMode.RTL)
+    drops = [ev for ev in events if ev.kind == "drop"]
+    assert len(drops) == 2  # the low-PWM servo item released nothing
+    assert v.loads_remaining == scenario.tankers.capacity_drops - 2
+    assert mass0 - v.mass_kg == pytest.approx(2 * scenario.tankers.load_mass_kg, rel=1e-6)
+    hit, miss = drops
+    assert hit.footprint.length_m == scenario.tankers.drop_length_m
+    assert abs(math.degrees(hit.footprint.heading_rad)) < 10.0  # along the north-bound track
+    # drop 1: over the fire
+    world.advance_to(hit.t_s)
+    twin.advance_to(hit.t_s)
+    before = world.spot(sid).intensity_kw_m
+    res = world.apply_drop(hit.footprint)
+    assert sid in res.hit_ids
+    c_min, c_max = scenario.fire.retardant_coefficient_min, scenario.fire.retardant_coefficient_max
+    if sid in res.extinguished_ids:  # knocked below the prune threshold: out
+        assert before * c_min < scenario.fire.prune_threshold_kw_m and sid not in world.alive_ids()
+    else:
+        after = world.spot(sid).intensity_kw_m
+        assert before * c_min - 1e-9 <= after <= before * c_max + 1e-9
+    assert twin.spot(sid).intensity_kw_m == pytest.approx(before, rel=1e-12)  # the twin is unhurt
+    # drop 2: 1.5 km beyond the fire, outside the map: nothing changes relative to the twin's
+    # history except what drop 1 did
+    i_before = {k: world.spot(k).intensity_kw_m for k in world.alive_ids()}
+    world.advance_to(miss.t_s)
+    res2 = world.apply_drop(miss.footprint)
+    assert res2.hit_ids == ()
+    twin.advance_to(miss.t_s)
+    for k in world.alive_ids():
+        if k != sid:
+            assert world.spot(k).intensity_kw_m == pytest.approx(twin.spot(k).intensity_kw_m, rel=1e-12)
+    assert i_before  # sanity: there were live spots to compare
+
+
+def test_drop_with_no_load_left_is_reported(scenario):
+    sc = scenario.replace(**{"tankers.capacity_drops": 1})
+    v = TankerVehicle(2, sc, (0.0, 0.0, 120.0), heading_deg=0.0)
+    assert v.do_set_servo(DROP_SERVO_CHANNEL, 2000) == MavResult.ACCEPTED
+    v.step_to(1.0)
+    v.do_set_servo(DROP_SERVO_CHANNEL, 2000)
+    v.step_to(2.0)
+    ev = v.pop_events()
+    assert [e.kind for e in ev].count("drop") == 1 and v.loads_remaining == 0
+    assert any("no retardant" in e.text for e in ev)
