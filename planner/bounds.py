@@ -37,6 +37,11 @@ def _finite(*xs) -> bool:
     return all(math.isfinite(x) for x in xs)
 
 
+def _time(x: float | None) -> float | None:
+    """A time or "no bound": never NaN, inf or negative."""
+    return x if x is not None and math.isfinite(x) and x >= 0.0 else None
+
+
 def intercept_time(d_m, qdot_m_s, v_m_s: float) -> float | None:
     """Exact intercept (Eq. 27, corrected): smallest ``tau > 0`` with ``|d + qdot tau| = v tau``.
 
@@ -53,23 +58,23 @@ def intercept_time(d_m, qdot_m_s, v_m_s: float) -> float | None:
     du = dx * ux + dy * uy
     a = v * v - (ux * ux + uy * uy)  # (v^2 - |qdot|^2) tau^2 - 2 d.qdot tau - |d|^2 = 0
     if abs(a) < 1e-12 * max(v * v, 1e-300):
-        return dd / (-2.0 * du) if du < 0 else None
+        return _time(dd / (-2.0 * du)) if du < 0 else None
     disc = du * du + a * dd
     if disc < 0:
         return None
     s = math.sqrt(disc)
     if a > 0:
-        return (du + s) / a  # the only positive root
+        return _time((du + s) / a)  # the only positive root
     # Target faster than the pursuer: both roots share a sign; the earlier one is the catch.
     roots = [r for r in ((du + s) / a, (du - s) / a) if r > 0]
-    return min(roots) if roots else None
+    return _time(min(roots)) if roots else None
 
 
 def intercept_bound(dist_m: float, zeta_m_s: float, v_m_s: float) -> float | None:
     """Conservative intercept with the alpha-quantile speed: ``tau <= |d| / (v - zeta)``."""
     if not _finite(dist_m, zeta_m_s, v_m_s) or dist_m < 0 or zeta_m_s < 0 or v_m_s <= zeta_m_s:
         return None
-    return dist_m / (v_m_s - zeta_m_s)
+    return _time(dist_m / (v_m_s - zeta_m_s))
 
 
 def case1_bounds(path_lengths_m, v_m_s: float, t0_s: float = 0.0) -> np.ndarray | None:
@@ -139,12 +144,12 @@ def spread_root(t2_s: float, a: float, b: float) -> float | None:
         return None
     one_a = 1.0 - a
     if a * b == 0.0:
-        return t2_s / one_a
+        return _time(t2_s / one_a)
     disc = one_a * one_a - 4.0 * a * b * t2_s
     if disc < 0:
         return None
     # Citardauq form: same root as (1-a - sqrt(disc)) / (2ab) without cancellation.
-    return 2.0 * t2_s / (one_a + math.sqrt(disc))
+    return _time(2.0 * t2_s / (one_a + math.sqrt(disc)))
 
 
 def case3_bound(t2_s: float, n_points: int, zeta_m_s: float, v_m_s: float, fov_width_m: float) -> float | None:
