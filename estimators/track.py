@@ -54,7 +54,7 @@ class Track:
     """A firespot track (confirmed or tentative); see the module docstring for the forecast."""
 
     __slots__ = ("id", "x", "P", "confirmed", "hits", "misses", "born_t_s", "last_seen_t_s", "intensity_kw_m",
-                 "_ctx", "_cache_epoch", "_v", "_J", "_M", "_alive")
+                 "_ctx", "_cache_epoch", "_v", "_J", "_M", "_fast", "_alive")
 
     def __init__(self, track_id: int, x: np.ndarray, P: np.ndarray, ctx: TrackContext, t_s: float,
                  intensity_kw_m: float):
@@ -125,19 +125,29 @@ class Track:
         qn = self._ctx.process_noise
         self._M = (self.P[:2, :2].copy(), JBt + JBt.T + qn.q_pos_m2_s * np.eye(2),
                    J @ self.P[2:, 2:] @ J.T, (J * qn.qp) @ J.T / 3.0)
+        # plain floats for the hot path: numpy's per-call overhead dominates 2x2 arithmetic
+        self._fast = (float(self.x[0]), float(self.x[1]), float(self._v[0]), float(self._v[1]),
+                      tuple((float(m[0, 0]), float(m[0, 1]), float(m[1, 1])) for m in self._M))
         self._cache_epoch = self._ctx.epoch
 
     # ------------------------------------------------------------------ forecast
     def position_at(self, tau_s: float) -> np.ndarray:
         """Predicted mean position ``tau_s`` seconds after :attr:`t_s`."""
-        self._refresh()
-        return self.x[:2] + tau_s * self._v
+        if self._cache_epoch != self._ctx.epoch:
+            self._refresh()
+        px, py, vx, vy, _ = self._fast
+        return np.array([px + tau_s * vx, py + tau_s * vy])
 
     def position_cov_at(self, tau_s: float) -> np.ndarray:
         """Predicted 2x2 position covariance ``tau_s`` ahead (prediction steps only), closed form."""
-        self._refresh()
-        m0, m1, m2, m3 = self._M
-        return m0 + tau_s * (m1 + tau_s * (m2 + tau_s * m3))
+        if self._cache_epoch != self._ctx.epoch:
+            self._refresh()
+        m0, m1, m2, m3 = self._fast[4]
+        t = tau_s
+        a = m0[0] + t * (m1[0] + t * (m2[0] + t * m3[0]))
+        b = m0[1] + t * (m1[1] + t * (m2[1] + t * m3[1]))
+        c = m0[2] + t * (m1[2] + t * (m2[2] + t * m3[2]))
+        return np.array([[a, b], [b, c]])
 
     def state_at(self, tau_s: float) -> tuple[np.ndarray, np.ndarray]:
         """Predicted full state mean (5,) and covariance (5, 5) ``tau_s`` ahead."""
