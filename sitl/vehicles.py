@@ -66,6 +66,7 @@ class _JSBSimVehicle:
         self._n = [n.node(p) for p in (P.lat_deg, P.lon_deg, P.h_sl_m, P.v_east_fps, P.v_north_fps, P.v_down_fps,
                                        P.phi_rad, P.theta_rad, P.psi_rad, P.p_rad_s, P.q_rad_s, P.r_rad_s,
                                        P.vt_fps, P.h_agl_ft, P.alpha_rad, P.beta_rad)]
+        self._getters = [nd.get_double_value for nd in self._n]
         self._read_state()
 
     # ------------------------------------------------------------------ stepping
@@ -78,14 +79,17 @@ class _JSBSimVehicle:
         sub = self._sub
         run = self.fdm.run
         while self._frame < target:
-            if self._frame % sub == 0:
+            phase = self._frame % sub
+            if phase == 0:
                 self._autopilot_tick()
+            n = min(sub - phase, target - self._frame)
             if not (self._crashed or self._frozen):
                 try:
-                    run()
+                    for _ in range(n):
+                        run()
                 except Exception as exc:  # noqa: BLE001 - JSBSim raises assorted errors on bad states
                     self._crash(f"JSBSim error: {exc}"[:50])
-            self._frame += 1
+            self._frame += n
         self._read_state()
 
     def _autopilot_tick(self) -> None:
@@ -107,7 +111,9 @@ class _JSBSimVehicle:
         """Hook for subclasses."""
 
     def _state_ok(self, s: NavState) -> bool:
-        return all(math.isfinite(v) for v in (s.e_m, s.n_m, s.u_m, s.ve_m_s, s.vn_m_s, s.roll_rad, s.pitch_rad))
+        # one isfinite on a sum: a NaN or an infinity anywhere makes the sum non-finite
+        return math.isfinite(s.e_m + s.n_m + s.u_m + s.ve_m_s + s.vn_m_s + s.vu_m_s + s.roll_rad + s.pitch_rad
+                             + s.yaw_rad + s.p_rad_s + s.q_rad_s + s.r_rad_s)
 
     def _crash(self, text: str) -> None:
         if self._crashed:
@@ -121,8 +127,7 @@ class _JSBSimVehicle:
         self.ap.emit("landed")
 
     def _read_state(self) -> NavState:
-        (lat, lon, h, ve, vn, vd, phi, th, psi, p, q, r, vt, agl, alpha, beta) = (
-            nd.get_double_value() for nd in self._n)
+        (lat, lon, h, ve, vn, vd, phi, th, psi, p, q, r, vt, agl, alpha, beta) = [g() for g in self._getters]
         s = self.s
         s.t_s = self._frame / self._rate_hz
         s.e_m = (lon - self.frame.lon0_deg) * self._m_per_deg_e
