@@ -58,6 +58,8 @@ _SENSORS = (
     | mav.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | mav.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
     | mav.MAV_SYS_STATUS_AHRS | mav.MAV_SYS_STATUS_SENSOR_BATTERY | mav.MAV_SYS_STATUS_PREARM_CHECK
 )
+# ArduPilot reports the (absent) fence as healthy: MAVProxy announces "fence breach" otherwise.
+_HEALTH = _SENSORS | mav.MAV_SYS_STATUS_GEOFENCE
 _CAPABILITIES = (
     mav.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
     | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
@@ -119,6 +121,14 @@ def parse_udp_url(url: str) -> tuple[str, int]:
     return host, int(port_s)
 
 
+def _vehicle_home(vehicle):
+    """The vehicle's home in ENU: optional ``home_enu_m`` (see vehicle_api), else its autopilot's."""
+    he = getattr(vehicle, "home_enu_m", None)
+    if he is None:
+        he = getattr(getattr(vehicle, "ap", None), "home", None)
+    return None if he is None else tuple(float(x) for x in he)
+
+
 @dataclass
 class EndpointStats:
     rx_datagrams: int = 0
@@ -165,7 +175,7 @@ class MavlinkVehicle:
         self.mav.robust_parsing = True
         self.stats = EndpointStats()
         self.t_s = 0.0
-        he = home_enu_m if home_enu_m is not None else getattr(vehicle, "home_enu_m", None)
+        he = home_enu_m if home_enu_m is not None else _vehicle_home(vehicle)
         if he is None:
             p = vehicle.position_enu_m
             he = (float(p[0]), float(p[1]), 0.0)
@@ -351,7 +361,7 @@ class MavlinkVehicle:
     def _msg_sys_status(self):
         v = self.vehicle
         return mav.MAVLink_sys_status_message(
-            _SENSORS, _SENSORS, _SENSORS, 200, int(v.battery_voltage_v * 1000), int(v.battery_current_a * 100),
+            _SENSORS, _SENSORS, _HEALTH, 200, int(v.battery_voltage_v * 1000), int(v.battery_current_a * 100),
             int(v.battery_remaining_pct), 0, 0, 0, 0, 0, 0)
 
     def _latlon_e7(self) -> tuple[int, int]:
@@ -414,8 +424,9 @@ class MavlinkVehicle:
 
     def _home_item(self) -> MissionItem:
         lat, lon, alt = self._home_latlon()
-        return MissionItem(seq=0, command=mav.MAV_CMD_NAV_WAYPOINT, frame=mav.MAV_FRAME_GLOBAL, current=0,
-                           x=int(round(lat * 1e7)), y=int(round(lon * 1e7)), z=float(alt))
+        # frame GLOBAL_RELATIVE_ALT_INT at 0 m: MAVSDK rejects a whole download holding another frame
+        return MissionItem(seq=0, command=mav.MAV_CMD_NAV_WAYPOINT, frame=mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                           current=0, x=int(round(lat * 1e7)), y=int(round(lon * 1e7)), z=0.0)
 
     # ================================================================== dispatch
     def _make_handlers(self) -> dict:

@@ -78,7 +78,9 @@ def test_heartbeat_identity_and_sim_time(sitl):
     assert gp.lat == pytest.approx(lat * 1e7, abs=2) and gp.lon == pytest.approx(lon * 1e7, abs=2)
     st = cl.recv("SYS_STATUS", 2.0, src=1)
     assert st.onboard_control_sensors_health & mav.MAV_SYS_STATUS_SENSOR_GPS
-    assert st.onboard_control_sensors_present == st.onboard_control_sensors_health != 0
+    present = st.onboard_control_sensors_present
+    assert present != 0 and st.onboard_control_sensors_health & present == present  # all present are healthy
+    assert st.onboard_control_sensors_health & mav.MAV_SYS_STATUS_GEOFENCE  # else MAVProxy: "fence breach"
 
 
 def test_arm_mode_takeoff_and_acks_addressed_to_requester(sitl):

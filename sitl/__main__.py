@@ -1,0 +1,130 @@
+"""``python -m sitl``: the scenario's JSBSim vehicles speaking MAVLink 2, for any ground station.
+
+    python -m sitl --scenario demo --speedup 1 --mavlink-out udp:127.0.0.1:14550
+
+Every vehicle (sysid 1..N, scouts first, compid 1) sends from its own UDP socket on 127.0.0.1
+(port ``sim.base_port + sysid``) to every ``--mavlink-out`` address and answers on that socket.
+When all sockets are bound the process prints ``SITL ready ...`` on stdout (and writes the
+``--ready-file`` as JSON), so a ground station can start it as a child process. SIGINT/SIGTERM
+stop it cleanly; the link statistics are logged at exit. A bad scenario, URL or port gives one
+message on stderr and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import sys
+
+__all__ = ["main", "build_parser"]
+
+log = logging.getLogger("sitl")
+
+
+def _speedup(text: str) -> float:
+    if text.strip().lower() in ("max", "0", "inf"):
+        return 0.0
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--speedup must be a positive number or 'max', got {text!r}") from None
+    if not v > 0 or v != v or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"--speedup must be a positive number or 'max', got {text!r}")
+    return v
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="python -m sitl", description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scenario", default="demo", help="shipped scenario name or TOML path (default: demo)")
+    ap.add_argument("--speedup", type=_speedup, default=None,
+                    help="sim seconds per wall second; 'max' (or 0) = as fast as it goes "
+                         "(default: the scenario's sim.speedup)")
+    ap.add_argument("--mavlink-out", action="append", metavar="udp:HOST:PORT",
+                    help="where every vehicle sends (repeatable; default udp:127.0.0.1:14550)")
+    ap.add_argument("--base-port", type=int, default=None,
+                    help="vehicle i binds base+i (default: the scenario's sim.base_port; 0 = OS-chosen)")
+    ap.add_argument("--seed", type=int, default=None, help="run seed (default: the scenario's)")
+    ap.add_argument("--max-sim-time", type=float, default=None, metavar="S", help="stop after S sim seconds")
+    ap.add_argument("--zenoh-connect", action="append", metavar="ENDPOINT",
+                    help="Zenoh endpoint the referee connects to (repeatable; default tcp/127.0.0.1:7447)")
+    ap.add_argument("--zenoh-listen", action="append", metavar="ENDPOINT",
+                    help="Zenoh endpoint the referee listens on (default tcp/127.0.0.1:0)")
+    ap.add_argument("--no-zenoh", action="store_true", help="no referee channel")
+    ap.add_argument("--ready-file", default=None, help="write vehicle ports as JSON here when ready")
+    ap.add_argument("-v", "--verbose", action="store_true")
+    return ap
+
+
+def _config(args, scenario):
+    from .mavlink_vehicle import parse_udp_url
+    from .referee import DEFAULT_ZENOH_CONNECT
+    from .runner import RunnerConfig
+
+    outs = tuple(parse_udp_url(u) for u in (args.mavlink_out or ["udp:127.0.0.1:14550"]))
+    if args.base_port is not None and args.base_port != 0 and not 1024 <= args.base_port <= 65000:
+        raise ValueError(f"--base-port {args.base_port} must be 0 or in 1024..65000")
+    if args.max_sim_time is not None and not args.max_sim_time > 0:
+        raise ValueError(f"--max-sim-time must be > 0, got {args.max_sim_time}")
+    if args.seed is not None and args.seed < 0:
+        raise ValueError(f"--seed must be >= 0, got {args.seed}")
+    return RunnerConfig(
+        speedup=scenario.sim.speedup if args.speedup is None else args.speedup,
+        max_sim_time_s=args.max_sim_time, out_addrs=outs, base_port=args.base_port, seed=args.seed,
+        zenoh=not args.no_zenoh, zenoh_connect=tuple(args.zenoh_connect or [DEFAULT_ZENOH_CONNECT]),
+        zenoh_listen=tuple(args.zenoh_listen or ["tcp/127.0.0.1:0"]),
+    )
+
+
+def _ready_line(runner) -> str:
+    info = runner.ready_info()
+    vs = ", ".join(f"{v['sysid']}:{v['kind']}@{v['port']}" for v in info["vehicles"])
+    return (f"SITL ready: scenario {info['scenario']} seed {info['seed']} vehicles [{vs}] "
+            f"-> {' '.join(info['mavlink_out'])}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="%(asctime)s %(name)s %(levelname)s: %(message)s")
+    from .scenario import ScenarioError, load_scenario
+
+    try:
+        scenario = load_scenario(args.scenario)
+        config = _config(args, scenario)
+    except (ScenarioError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    from .runner import SitlRunner
+
+    try:
+        runner = SitlRunner(scenario, config)
+    except OSError as exc:
+        print(f"error: cannot bind the vehicles' UDP ports ({exc.strerror}); try --base-port 0", file=sys.stderr)
+        return 2
+
+    def _stop(signum, frame):
+        runner.stop_event.set()
+
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
+
+    def _ready(r):
+        if args.ready_file:
+            r.write_ready_file(args.ready_file)
+        print(_ready_line(r), flush=True)
+
+    try:
+        summary = runner.run(on_ready=_ready)
+    finally:
+        runner.close()
+    for sysid, st in summary["links"].items():
+        log.warning("link sysid %s: %s", sysid, ", ".join(f"{k}={v}" for k, v in st.items()))
+    print("SITL done: " + json.dumps(summary, separators=(",", ":")), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
