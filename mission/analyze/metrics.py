@@ -5,18 +5,26 @@ Definitions (docs/ANALYSIS.md has the table):
 * ``fires_total`` / ``fires_out``: distinct spot ids of ``ignite`` / ``out`` truth events.
 * ``time_to_extinguish_all_s``: the ``all_out`` truth event, else the last ``out`` event when every
   ignited spot is out, else none (not all out when the log ends).
-* ``time_to_find_all_s``: the first time ``t`` at which every fire alive at ``t`` had been found,
-  where a fire is *found* the first time it lies inside a scout's camera footprint (radius
-  ``u_m * tan(camera_half_angle)``, at the recorded vehicle states) or is matched by a confirmed
-  track (:func:`match_gate_m`). Alive sets come from the exact ignite/out event times, fire
-  positions from the nearest earlier truth snapshot moved on at its recorded velocity.
+* ``time_to_find_all_s``: as the ground station's summary defines it (mission/score.py), the
+  referee's ``all_found`` truth event (every live spot has been inside some scout's camera
+  footprint, judged by the SITL camera at its frames). A log without that event (a referee-less
+  or synthetic run) falls back to the recomputation below.
+* ``time_to_find_all_recomputed_s``: the first time ``t`` at which every fire alive at ``t`` had
+  been found, where a fire is *found* the first time it lies inside a scout's camera footprint
+  (radius ``u_m * tan(camera_half_angle)`` -- the SITL camera's disc -- at the recorded vehicle
+  states) or is matched by a confirmed track (:func:`match_gate_m`). Alive sets come from the
+  exact ignite/out event times, fire positions from the nearest earlier truth snapshot moved on
+  at its recorded velocity. It differs from the referee's figure by the state sampling (the
+  referee sees every camera frame) and by counting confirmed tracks.
 * ``discounted_reward``: ``sum_out 100 I0_k / sum_all I0 * gamma^t_out`` over spot ids, I0 the
   initial intensity of the ignite event (paper Sec. IV reward, normalised to 100 per episode;
   gamma = ``[mission] gamma_per_s``).
-* ``sorties``: distinct (tanker, task_id) that reached status ``flying``; ``drops``: ``drop`` task
-  messages. ``drop_accuracy``: share of drops whose footprint (scenario drop length x width along
-  the recorded heading) held at least one live truth fire; ``drop_miss_median_m``: median
-  distance from the drop point to the nearest live fire.
+* ``sorties``: distinct (tanker, task_id) dispatched, i.e. with any status past ``planned`` (the
+  ground station counts a sortie per uploaded task); ``drops``: ``drop`` task messages.
+  ``drop_accuracy``: share of drops whose footprint (scenario drop length x width along the
+  recorded heading) held at least one live truth fire; ``drop_miss_median_m``: median
+  distance from the drop point to the nearest live fire. Fires are taken from the last snapshot
+  before the drop moved on to the drop time (mission/score.py uses the nearest snapshot as is).
 * ``t_ub_coverage``: share of ``done`` tasks whose service time (``service_time_s``, else
   ``t - dispatched_t``) is at most the ``t_ub_s`` predicted at dispatch.
 * ``teb_ok_fraction``: share of dispatched points whose TEB value is within ``E = teb_radius_m^2``.
@@ -52,6 +60,7 @@ METRICS = [
     MetricSpec("fires_total", "fires ignited"),
     MetricSpec("fires_out", "fires out"),
     MetricSpec("time_to_find_all_s", "time to find all fires", "s"),
+    MetricSpec("time_to_find_all_recomputed_s", "time to find all fires (footprint/track recomputation)", "s"),
     MetricSpec("time_to_extinguish_all_s", "time to extinguish all fires", "s"),
     MetricSpec("discounted_reward", "discounted reward (of 100)"),
     MetricSpec("sorties", "sorties"),
@@ -102,6 +111,7 @@ class TruthIndex:
         self.out_t: dict[int, float] = {}
         self.i0: dict[int, float] = {}
         self.all_out_t: float | None = None
+        self.all_found_t: float | None = None
         for t, e in events:
             kind, sid = e.get("kind"), e.get("spot_id")
             if kind == "ignite" and sid not in self.ignite_t:
@@ -111,6 +121,8 @@ class TruthIndex:
                 self.out_t[sid] = t
             elif kind == "all_out" and self.all_out_t is None:
                 self.all_out_t = t
+            elif kind == "all_found" and self.all_found_t is None:
+                self.all_found_t = t
         for _, snap in self.snaps:  # spots seen only in snapshots (log started late)
             for f in snap.get("fires", []):
                 self.i0.setdefault(f["id"], float(f.get("initial_intensity_kw_m") or 0.0))
@@ -259,7 +271,8 @@ def compute_metrics(log: RunLog) -> dict:
     m: dict = {"end_t_s": log.status.last_log_time_s}
     m["fires_total"] = len(truth.ignite_t) or len(truth.i0)
     m["fires_out"] = len(truth.out_t)
-    m["time_to_find_all_s"] = time_to_find_all(truth, _found_times(log, truth, errors))
+    m["time_to_find_all_recomputed_s"] = time_to_find_all(truth, _found_times(log, truth, errors))
+    m["time_to_find_all_s"] = truth.all_found_t if truth.all_found_t is not None else m["time_to_find_all_recomputed_s"]
     if truth.all_out_t is not None:
         m["time_to_extinguish_all_s"] = truth.all_out_t
     elif truth.ignite_t and set(truth.ignite_t) <= set(truth.out_t):
@@ -269,7 +282,7 @@ def compute_metrics(log: RunLog) -> dict:
     curve = discounted_reward_curve(log, truth)
     m["discounted_reward"] = curve[-1][1] if curve else 0.0
     tasks = log.tasks()
-    m["sorties"] = len({(x.get("tanker"), x.get("task_id")) for _, x in tasks if x.get("status") == "flying"})
+    m["sorties"] = len({(x.get("tanker"), x.get("task_id")) for _, x in tasks if x.get("status") != "planned"})
     drops = drop_table(log, truth)
     m["drops"] = len(drops)
     m["drop_accuracy"] = _fraction(d["hit"] for d in drops)

@@ -70,8 +70,8 @@ def vehicle_table(log: RunLog) -> list[list]:
     """Per vehicle: kind, state samples, distance flown (m), tasks, drops, decisions."""
     tasks, drops, decisions = {}, {}, {}
     for _, x in log.tasks():
-        if x.get("status") == "flying":
-            tasks[x["tanker"]] = tasks.get(x["tanker"], 0) + 1
+        if x.get("status") != "planned":  # dispatched, as the sorties metric counts
+            tasks.setdefault(x["tanker"], set()).add(x["task_id"])
         if x.get("status") == "drop":
             drops[x["tanker"]] = drops.get(x["tanker"], 0) + 1
     for _, d in log.topic(topics.TOPIC_DECISION):
@@ -80,7 +80,7 @@ def vehicle_table(log: RunLog) -> list[list]:
     for sysid, recs in log.vehicle_states().items():
         xy = np.array([[s["e_m"], s["n_m"]] for _, s in recs])
         dist = float(np.hypot(*np.diff(xy, axis=0).T).sum()) if len(xy) > 1 else 0.0
-        rows.append([sysid, str(recs[0][1].get("kind", "?")), len(recs), dist, tasks.get(sysid, 0),
+        rows.append([sysid, str(recs[0][1].get("kind", "?")), len(recs), dist, len(tasks.get(sysid, ())),
                      drops.get(sysid, 0), decisions.get(sysid, 0)])
     return rows
 

@@ -76,7 +76,7 @@ def reference(recs: dict, sc) -> dict:
     g = sc.mission.gamma_per_s
     m["discounted_reward"] = float(sum(100 * i0[s] / sum(i0.values()) * g**t for s, t in zip(out.spot_id, out._t)))
     tasks = frame(recs, "/tasks/")
-    m["sorties"] = len(tasks[tasks.status == "flying"][["tanker", "task_id"]].drop_duplicates())
+    m["sorties"] = len(tasks[tasks.status != "planned"][["tanker", "task_id"]].drop_duplicates())
     done = tasks[tasks.status == "done"]
     m["tasks_done"] = len(done)
     m["t_ub_coverage"] = float((done.service_time_s <= done.t_ub_s).mean()) if len(done) else None
@@ -89,6 +89,8 @@ def reference(recs: dict, sc) -> dict:
     m["decision_latency_p50_ms"] = float(dec.latency_ms.quantile(0.5)) if len(dec) else None
     m["decision_latency_p99_ms"] = float(dec.latency_ms.quantile(0.99)) if len(dec) else None
     m.update(_world_replay(recs, sc, tasks))
+    found = ev[ev.kind == "all_found"]
+    m["time_to_find_all_s"] = float(found._t.iloc[0]) if len(found) else m["time_to_find_all_recomputed_s"]
     m["end_t_s"] = max(rs[-1][0] for rs in recs.values())
     return m
 
@@ -137,7 +139,7 @@ def _world_replay(recs: dict, sc, tasks: pd.DataFrame) -> dict:
     e = np.array(errs).reshape(-1, 4)
     return {"drops": len(hits), "drop_accuracy": float(np.mean(hits)) if hits else None,
             "drop_miss_median_m": float(np.median([x for x in misses if x is not None])) if hits else None,
-            "time_to_find_all_s": t_find,
+            "time_to_find_all_recomputed_s": t_find,
             "track_rmse_m": float(np.sqrt(np.mean(e[:, 0] ** 2 + e[:, 1] ** 2))) if len(e) else None,
             "track_3sigma_fraction": float(np.mean(np.abs(e[:, :2]) <= 3 * e[:, 2:])) if len(e) else None}
 
@@ -223,6 +225,7 @@ def test_numbers_agree_with_the_world_itself(run, report):
 def test_tables_in_the_report_equal_the_raw_messages(run, report):
     recs = raw_records(run.mcap_path)
     tables = md_tables((report / "report.md").read_text())
+    tasks = frame(recs, "/tasks/")
     states = frame(recs, "/vehicle/")
     states = states[states.get("sysid").notna()] if "sysid" in states else states
     vrows = tables["Per-vehicle timeline"][1:]
@@ -231,7 +234,10 @@ def test_tables_in_the_report_equal_the_raw_messages(run, report):
         s = states[states.sysid == int(row[0])]
         dist = float(np.hypot(np.diff(s.e_m), np.diff(s.n_m)).sum())
         assert row[1] == s.kind.iloc[0] and int(row[2]) == len(s) and close(row[3], dist)
-    tasks = frame(recs, "/tasks/")
+        mine = tasks[tasks.tanker == int(row[0])]
+        assert int(row[4]) == mine[mine.status != "planned"].task_id.nunique()
+        assert int(row[5]) == (mine.status == "drop").sum()
+        assert int(row[6]) == sum(d["scout"] == int(row[0]) for _, d in recs["/decision"])
     done = tasks[tasks.status == "done"]
     srows = tables["Service-time bounds (T_UB) and TEB at dispatch"][1:]
     assert len(srows) == len(done) > 0
