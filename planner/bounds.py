@@ -97,13 +97,12 @@ def case2_bounds(chords_m, overheads_m, zetas_m_s, v_m_s: float, t0_s: float = 0
     """
     if not (math.isfinite(v_m_s) and v_m_s > 0 and math.isfinite(t0_s) and t0_s >= 0):
         return None
-    arrs = [np.asarray(x, dtype=float) for x in (chords_m, overheads_m, zetas_m_s)]
-    if not all(np.all(np.isfinite(a)) and np.all(a >= 0) for a in arrs):
-        return None
     b = float(t0_s)
     z_prev = 0.0
     out = np.empty(len(chords_m))
     for k, (c, o, z) in enumerate(zip(chords_m, overheads_m, zetas_m_s)):
+        if not (c >= 0 and o >= 0 and z >= 0 and _finite(c, o, z)):
+            return None
         start = b + o / v_m_s
         leg = intercept_bound(c + z * start + z_prev * b, z, v_m_s)
         if leg is None:

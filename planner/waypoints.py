@@ -55,7 +55,11 @@ class _Problem:
         self.zones = steiner_zones(pos, config.steiner_delta_m, seeds)
         self.fixed_first = first is not None
         self.centres = np.array([z.centre_m for z in self.zones])
-        self.vel = np.array([vel[list(z.members)].mean(axis=0) for z in self.zones])
+        label = np.empty(len(targets), dtype=int)
+        for k, z in enumerate(self.zones):
+            label[list(z.members)] = k
+        counts = np.bincount(label, minlength=len(self.zones))
+        self.vel = np.stack([np.bincount(label, vel[:, a], len(self.zones)) for a in (0, 1)], axis=1) / counts[:, None]
         self._zeta: dict[int, float] = {}
 
     def zeta(self, z: int) -> float:

@@ -83,28 +83,33 @@ def steiner_zones(points_m, delta_m: float, order=None) -> list[Zone]:
     pts = np.asarray(points_m, dtype=float).reshape(-1, 2)
     n = len(pts)
     order = range(n) if order is None else order
-    free = np.ones(n, dtype=bool)
+    # Only points within 2 Delta of a seed can share its zone: find those pairs in one go.
+    dist = np.hypot(pts[:, None, 0] - pts[None, :, 0], pts[:, None, 1] - pts[None, :, 1])
+    ii, jj = np.nonzero(dist <= 2.0 * delta_m * (1.0 + _EPS))
+    starts = np.searchsorted(ii, np.arange(n + 1))
+    free = [True] * n
+    plist = pts.tolist()
     zones: list[Zone] = []
     for s in order:
+        s = int(s)
         if not free[s]:
             continue
         free[s] = False
-        d = np.hypot(*(pts - pts[s]).T)
-        cand = np.flatnonzero(free & (d <= 2.0 * delta_m * (1.0 + _EPS)))
+        near = jj[starts[s]:starts[s + 1]]
+        cand = [int(j) for j in near if free[j]]
         members = [s]
-        member_pts = [tuple(pts[s])]
-        c = (pts[s][0], pts[s][1], 0.0)
-        for j in cand[np.argsort(d[cand], kind="stable")]:
-            pj = tuple(pts[j])
-            if _inside(c, pj):
-                new = c
-            else:
-                new = _mec_with(member_pts, pj)
-            if new[2] <= delta_m * (1.0 + _EPS):
-                c = new
-                members.append(int(j))
-                member_pts.append(pj)
-                free[j] = False
+        c = (plist[s][0], plist[s][1], 0.0)
+        if cand:
+            member_pts = [tuple(plist[s])]
+            drow = dist[s]
+            for j in sorted(cand, key=lambda j: drow[j]):
+                pj = tuple(plist[j])
+                new = c if _inside(c, pj) else _mec_with(member_pts, pj)
+                if new[2] <= delta_m * (1.0 + _EPS):
+                    c = new
+                    members.append(j)
+                    member_pts.append(pj)
+                    free[j] = False
         zones.append(Zone(tuple(members), np.array([c[0], c[1]]), float(c[2])))
     return zones
 
