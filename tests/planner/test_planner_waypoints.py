@@ -130,3 +130,32 @@ def test_rank_prefers_idle_then_near():
     c = tanker(3, pos=(500.0, 0.0))
     assert [t.id for t in rank_tankers((0.0, 0.0), [a, b, c], now_s=0.0)] == [3, 1, 2]
     assert [t.id for t in rank_tankers((0.0, 0.0), [a, b, c], now_s=60.0)] == [2, 3, 1]
+
+
+class _ProtocolOnly:
+    """A target exposing only the PlannerTarget protocol (no fast paths), like a foreign Track."""
+
+    def __init__(self, inner):
+        self._t = inner
+        self.id, self.position_m, self.velocity_m_s = inner.id, inner.position_m, inner.velocity_m_s
+
+    def position_at(self, tau_s):
+        return self._t.position_at(tau_s)
+
+    def position_cov_at(self, tau_s):
+        return self._t.position_cov_at(tau_s)
+
+    def innovation_cov_at(self, tau_s, scout_pose=None):
+        return self._t.innovation_cov_at(tau_s, scout_pose)
+
+    def speed_quantile(self, alpha):
+        return self._t.speed_quantile(alpha)
+
+
+def test_any_protocol_target_gives_the_same_plan():
+    ts = [tgt(i, 200.0 * i + 100.0, 700.0 + 30.0 * i, v=(0.1, 0.05), vel_var=1e-3) for i in range(6)]
+    for mode in ("position", "trace"):
+        cfg = PlannerConfig(case=3, teb_mode=mode, teb_radius_m=40.0, teb_trace_threshold=2.0)
+        a = build_waypoint_list(ts, tanker(loads=8), config=cfg)
+        b = build_waypoint_list([_ProtocolOnly(t) for t in ts], tanker(loads=8), config=cfg)
+        assert a.to_dict() == b.to_dict() and a.n_points >= 2
