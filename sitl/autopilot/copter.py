@@ -95,6 +95,7 @@ class CopterAutopilot(MissionSequencer):
         self._ground_idle_t = 0.0
         self._ivx = self._ivy = 0.0
         self._ivz = 0.0
+        self._vx_d = self._vy_d = 0.0
         self.out = (0.0, 0.0, 0.0, 0.0)
         self.scas = False
         self.crashed = False
@@ -211,6 +212,7 @@ class CopterAutopilot(MissionSequencer):
 
     def _reset_integrators(self) -> None:
         self._ivx = self._ivy = 0.0
+        self._vx_d = self._vy_d = 0.0
         self._ivz = 0.0
 
     def _cruise_speed(self) -> float:
@@ -383,6 +385,11 @@ class CopterAutopilot(MissionSequencer):
         dt = self.dt
         self.scas = True
         vx_d, vy_d = self._horizontal_demand(s)
+        # slew the demand at WPNAV_ACCEL (ArduPilot shapes it too): a step in demand would
+        # otherwise overshoot through the velocity integrator
+        dv_max = p["WPNAV_ACCEL"] / 100.0 * dt
+        vx_d = self._vx_d = self._vx_d + clip(vx_d - self._vx_d, -dv_max, dv_max)
+        vy_d = self._vy_d = self._vy_d + clip(vy_d - self._vy_d, -dv_max, dv_max)
         vz_d = self._vertical_demand(s)
         yaw_d = self._yaw_demand(s)
         on_ground = s.agl_m < 0.05 and self._phase in ("takeoff", "land")
