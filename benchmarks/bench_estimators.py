@@ -24,7 +24,8 @@ __all__ = ["run"]
 SC = load_scenario("paper")
 CFG = TrackerConfig.from_scenario(SC)
 NOISE = CFG.measurement_noise
-N_SCOUTS, PER_SCOUT = 3, 4  # each cycle: 3 scouts, each reporting up to 4 fires in view -> <= 12 detections
+N_SCOUTS = 3  # each cycle: 3 scouts, each reporting every fire in its camera footprint
+SPACING_M = 40.0  # fire grid: ~3.5 fires per footprint at 60 m
 CYCLE_S = 0.1  # 10 Hz
 
 
@@ -42,7 +43,7 @@ def _fires(n: int) -> list[SpotTruth]:
     rng = np.random.default_rng(n)
     out = []
     for k in range(n):
-        x, y = 100.0 + 20.0 * (k % side), 100.0 + 20.0 * (k // side)
+        x, y = 50.0 + SPACING_M * (k % side), 50.0 + SPACING_M * (k // side)
         out.append(SpotTruth(k, x, y, 0, 0, 800.0, 800.0, float(rng.uniform(3, 9)), float(rng.uniform(2, 8)),
                              float(rng.uniform(-3, 3)), 0.0, -1, 0))
     return out
@@ -57,13 +58,13 @@ def _move(s: SpotTruth, t: float) -> SpotTruth:
 
 
 def _cycle_detections(fires, t, rng):
-    """3 scouts over random fires, each reporting the <= 4 fires nearest to it."""
+    """3 scouts over random fires, each reporting every fire in its footprint (detection probability 1)."""
     xy = np.array([[f.x_m, f.y_m] for f in fires])
     dets = []
     for sc in range(N_SCOUTS):
         centre = xy[rng.integers(len(fires))] + rng.normal(0, 5, 2)
         pose = (centre[0], centre[1], SC.scouts.altitude_m)
-        near = np.argsort(((xy - centre) ** 2).sum(1))[:PER_SCOUT]
+        near = np.nonzero(((xy - centre) ** 2).sum(1) <= CFG.footprint_radius_m(pose[2]) ** 2)[0]
         dets += [simulate_detection(_move(fires[i], t), pose, rng, NOISE, t_s=t, scout_sysid=sc + 1) for i in near]
     return dets
 
@@ -83,7 +84,7 @@ def _established(n: int):
         else:
             for f, d in zip(bank, dets):
                 f.update_detection(d)
-    assert len(tracker.tracks) == n, (len(tracker.tracks), n)
+    # (a few extra tracks are expected: 0.3% of true detections fall outside the 99.7% gate)
     return fires, tracker, bank
 
 
@@ -111,10 +112,13 @@ def _cycle_row(n, reps):
     ours = iter(cycles)
     ours_s = _median_s(lambda: tracker.update(*next(ours)), reps)
     naive = iter(cycles)
+    n_tracks = len(tracker.tracks)
     gate = tracker._gate
     naive_reps = max(3, reps // 4) if n >= 500 else reps
     naive_s = _median_s(lambda: _naive_cycle(bank, *next(naive), gate), naive_reps)
-    return n, len(cycles[0][1]), ours_s, naive_s
+    n_dets = statistics.median(len(c[1]) for c in cycles)
+    assert len(tracker.tracks) >= n, (len(tracker.tracks), n)  # the cycles lost no fire
+    return n_tracks, n_dets, ours_s, naive_s
 
 
 def _update_rows(reps):
@@ -172,9 +176,10 @@ def run(quick: bool = False) -> str:
         "## estimators",
         "",
         "`python -m benchmarks estimators` -- EKF update cost per track and a full tracker cycle (predict all",
-        f"tracks, gate, GNN-associate, update, birth/merge/miss bookkeeping) with {N_SCOUTS} scouts reporting up to",
-        f"{PER_SCOUT} fires each, against a naive baseline in the same run: one filterpy EKF per track in a Python",
-        "loop, every detection gated against every filter. CPU share = cycle time x 10 Hz.",
+        f"tracks, gate, GNN-associate, update, birth/merge/miss bookkeeping) with {N_SCOUTS} scouts at 60 m each",
+        f"reporting every fire in its footprint (fires on a {SPACING_M:.0f} m grid), against a naive baseline in the",
+        "same run: one filterpy EKF per track in a Python loop, every detection gated against every filter (no",
+        "miss bookkeeping). CPU share = cycle time x 10 Hz.",
         "",
         "| what | ours (median) | naive filterpy loop (median) | speed-up |",
         "|---|---|---|---|",
@@ -183,8 +188,8 @@ def run(quick: bool = False) -> str:
         f"{f_naive / f_ours:.1f}x |",
     ]
     for n, m, ours, naive in cycle:
-        lines.append(f"| tracker cycle, {n} tracks, {m} detections | {ours * 1e3:.2f} ms ({ours * 10:.1%} of a core "
-                     f"at 10 Hz) | {naive * 1e3:.2f} ms ({naive * 10:.0%}) | {naive / ours:.1f}x |")
+        lines.append(f"| tracker cycle, {n} tracks, {m:.0f} detections | {ours * 1e3:.2f} ms ({ours * 10:.1%} of a "
+                     f"core at 10 Hz) | {naive * 1e3:.2f} ms ({naive * 10:.0%}) | {naive / ours:.1f}x |")
     lines += ["", "Goal: a 500-track cycle at 10 Hz under 10% of one core."]
     return "\n".join(lines)
 
