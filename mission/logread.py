@@ -145,8 +145,10 @@ class McapScan:
 
     def _cut(self, offset: int, why: str) -> None:
         self.status.truncated = True
-        self.status.detail = (f"the file ends at byte {self.status.size_bytes}, inside or after the record at "
-                              f"byte {offset}: {why}")
+        size = self.status.size_bytes
+        where = ("after its last complete record" if offset >= size
+                 else f"inside the record that starts at byte {offset}")
+        self.status.detail = f"the file ends at byte {size}, {where}: {why}"
 
     def messages(self) -> Iterator[RawMessage]:
         buf = self._open()

@@ -119,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if scan.status.truncated:
         print(f"warning: {scan.path.name} is truncated ({scan.status.detail}); replaying up to "
-              f"t = {scan.status.last_log_time_s} s", file=sys.stderr)
+              f"t = {scan.status.last_log_time_s or 0.0:.6g} s", file=sys.stderr)
     if not samples:
         print(f"error: {scan.path}: no replayable (bus) messages in this log", file=sys.stderr)
         return 2

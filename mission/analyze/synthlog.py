@@ -309,7 +309,7 @@ class _Sim:
             self.next_state_t += self.state_dt
             for v in self.vehicles:
                 self._state(t, v)
-        if t >= self.next_mav_t:
+        while t >= self.next_mav_t:  # a rate above the step rate gives several packets per step
             self.next_mav_t += self.mav_dt
             for v in self.vehicles:
                 self._mavlink(t, v)
