@@ -7,6 +7,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from planner import LinearGaussianTarget, PlannerConfig, TankerState, allocate, build_waypoint_list
 from planner.allocation import rank_tankers
@@ -159,3 +161,35 @@ def test_any_protocol_target_gives_the_same_plan():
         a = build_waypoint_list(ts, tanker(loads=8), config=cfg)
         b = build_waypoint_list([_ProtocolOnly(t) for t in ts], tanker(loads=8), config=cfg)
         assert a.to_dict() == b.to_dict() and a.n_points >= 2
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.integers(1, 25), st.sampled_from([1, 2, 3]), st.integers(0, 6))
+def test_plan_invariants_on_random_inputs(seed, n, case, loads):
+    rng = np.random.default_rng(seed)
+    ts = [LinearGaussianTarget(i, rng.uniform(0, 1000, 2), rng.normal(0, 0.3, 2), np.eye(2) * rng.uniform(0.1, 20),
+                               np.eye(2) * rng.uniform(0, 0.05), rng.uniform(0, 0.1)) for i in range(n)]
+    speed = float(rng.uniform(5, 80))
+    tk = tanker(pos=rng.uniform(-800, 0, 2), heading=float(rng.uniform(0, 6.3)), speed=speed,
+                radius=float(rng.uniform(1, 400)), loads=loads, battery=float(rng.uniform(10, 2000)),
+                avail=float(rng.uniform(0, 50)), home=(0.0, 0.0) if rng.random() < 0.5 else None)
+    cfg = PlannerConfig(case=case, alpha=float(rng.uniform(0.01, 0.4)), teb_radius_m=float(rng.uniform(5, 100)))
+    plan = build_waypoint_list(ts, tk, config=cfg, first_id=int(rng.integers(n)) if rng.random() < 0.5 else None)
+    json.dumps(plan.to_dict(), allow_nan=False)
+    assert plan.cut_reason in ("teb", "battery", "capacity", "escape", "no_bound", "exhausted")
+    assert plan.n_points <= loads
+    assert plan.guarantee == pytest.approx((1 - cfg.alpha) ** plan.n_points)
+    if plan.n_points == 0:
+        return
+    arr = np.array([p.arrival_bound_s for p in plan.points])
+    assert np.all(np.isfinite(arr)) and np.all(arr >= tk.available_at_s - 1e-9) and np.all(np.diff(arr) >= 0)
+    assert plan.t_ub_s == arr[-1] and plan.t_ub_s - tk.available_at_s <= tk.battery_time_left_s + 1e-9
+    assert all(p.teb <= 1.0 and p.expected_arrival_s <= p.arrival_bound_s + 1e-9 for p in plan.points)
+    ids = [i for p in plan.points for i in p.track_ids]
+    assert len(ids) == len(set(ids)) and list(plan.order) == ids
+    by_id = {t.id: t for t in ts}
+    for p in plan.points:  # every member within Delta of the point, once the aim drift is undone
+        members = [by_id[i] for i in p.track_ids]
+        vbar = np.mean([t.velocity_m_s for t in members], axis=0)
+        centre = np.array([p.e_m, p.n_m]) - vbar * p.expected_arrival_s
+        assert all(math.hypot(*(t.position_m - centre)) <= cfg.steiner_delta_m + 1e-6 for t in members)
