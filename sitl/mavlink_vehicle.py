@@ -491,6 +491,9 @@ class MavlinkVehicle:
             return v.set_mode(CopterMode.LAND) if v.kind == "scout" else MavResult.UNSUPPORTED
         if cmd == M.MAV_CMD_DO_CHANGE_SPEED:
             return v.set_speed(float(p[1])) if p[1] > 0 else MavResult.DENIED
+        if cmd == M.MAV_CMD_DO_SET_SERVO:  # retardant release outside a mission (tankers)
+            servo = getattr(v, "do_set_servo", None)
+            return servo(int(p[0]), float(p[1])) if servo is not None else MavResult.UNSUPPORTED
         if cmd == M.MAV_CMD_DO_REPOSITION:
             return self._goto_global(p[4], p[5], p[6], frame)
         if cmd == M.MAV_CMD_MISSION_START:
