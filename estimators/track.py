@@ -25,7 +25,7 @@ from scipy.stats import chi2
 
 from sitl.fire_dynamics import spread_rate, spread_rate_grad
 
-from .measurement import MeasurementNoise, measurement_jacobian
+from .measurement import MeasurementNoise, measurement_jacobian, wrap_angle
 from .process import ProcessNoise, _propagate_blocks, batch_velocity_and_jacobian
 
 __all__ = ["Track", "TrackContext"]
@@ -98,7 +98,8 @@ class Track:
 
     @property
     def theta_rad(self) -> float:
-        return float(self.x[4])
+        """Wind azimuth wrapped to [-pi, pi) (the state itself is not wrapped)."""
+        return float(wrap_angle(self.x[4]))
 
     @property
     def position_std_m(self) -> float:

@@ -2,8 +2,10 @@
 
 One cycle (:meth:`FirespotTracker.update`):
 
-1. malformed detections are dropped and counted; detections older than the tracker's time
-   (out of sequence) are dropped and counted;
+1. malformed detections are dropped and counted; a detection older than the tracker's time
+   (out of sequence, e.g. it arrived after someone called :meth:`predict_to`) is used at the
+   tracker's time if it is at most ``max_lag_s`` late (the fire moves centimetres in that time)
+   and dropped and counted otherwise;
 2. detections are processed as scans, one per (time, scout), in time order: all tracks are
    predicted to the scan time (vectorised EKF predict), candidate pairs are found with a cheap
    ground-distance pre-gate, then the exact gate is the Mahalanobis distance of the full 5-D
@@ -61,6 +63,7 @@ class TrackerConfig:
     miss_limit_tentative: int = 2
     miss_limit_confirmed: int = 3
     intensity_time_constant_s: float = 30.0
+    max_lag_s: float = 1.0
     removed_history: int = 1000
 
     @classmethod
@@ -132,7 +135,8 @@ class FirespotTracker:
         self._gate = float(chi2.ppf(cfg.gate_probability, DIM_Z))
         self._merge_gate = float(chi2.ppf(cfg.merge_probability, DIM_X))
         self.removed: deque[tuple[float, int, str]] = deque(maxlen=cfg.removed_history)
-        self.counters = {"detections": 0, "dropped_invalid": 0, "dropped_stale": 0, "associated": 0,
+        self.counters = {"detections": 0, "dropped_invalid": 0, "dropped_stale": 0, "late": 0,
+                         "associated": 0,
                          "births": 0, "merges": 0, "removed": 0}
 
     # ------------------------------------------------------------------ queries
@@ -181,9 +185,11 @@ class FirespotTracker:
             self.counters["detections"] += 1
             if not isinstance(d, Detection) or d.problem() is not None:
                 self.counters["dropped_invalid"] += 1
-            elif d.t_s < self._ctx.t_s - 1e-9:
+            elif d.t_s < self._ctx.t_s - self.cfg.max_lag_s:
                 self.counters["dropped_stale"] += 1
             else:
+                if d.t_s < self._ctx.t_s - 1e-9:
+                    self.counters["late"] += 1
                 good.append((i, d))
         touched: set[int] = set()
         looked: set[int] = set()

@@ -202,7 +202,10 @@ def test_malformed_and_stale_detections_are_dropped_and_counted():
     assert ids == [1, None, None, None]
     stale = Detection(**{**good.__dict__, "t_s": 1.0})
     assert tracker.update(6.0, [stale]) == [None]
+    late = Detection(**{**good.__dict__, "t_s": 5.5})  # half a second late: used at the tracker's time
+    assert tracker.update(6.0, [late]) == [1] and tracker.tracks[0].hits == 2
     assert tracker.counters["dropped_invalid"] == 3 and tracker.counters["dropped_stale"] == 1
+    assert tracker.counters["late"] == 1
 
 
 def test_payload_shape_ids_and_intensity():
