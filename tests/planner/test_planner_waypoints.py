@@ -78,8 +78,8 @@ def test_escape_cut_case3():
     plan = build_waypoint_list(fast, tanker(), config=cfg, first_id=0)
     # n = 2 makes v_P/2 - 2 zeta (n-1) <= 0: Eq. 29 has no finite root.
     assert plan.cut_reason == "escape" and plan.n_points == 1
-    assert plan.t_ub_s >= build_waypoint_list(fast, tanker(), config=PlannerConfig(case=2, teb_radius_m=50.0),
-                                              first_id=0).points[0].arrival_bound_s
+    one = PlannerConfig(case=2, teb_radius_m=50.0, max_points=1)
+    assert plan.t_ub_s >= build_waypoint_list(fast, tanker(), config=one, first_id=0).t_ub_s  # spread adds time
 
 
 def test_no_bound_when_fires_outrun_the_tanker():
