@@ -19,6 +19,7 @@ short chunk and loses the whole chunk. The record classes and compression are th
 from __future__ import annotations
 
 import json
+import re
 import struct
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -39,6 +40,7 @@ __all__ = [
     "find_mcap",
     "read_run",
     "analysis_topic",
+    "is_mission_topic",
 ]
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -272,8 +274,17 @@ class RunLog:
         return sorted(recs, key=lambda r: r[0])
 
 
-#: Topics the analysis decodes; MAVLink records and LocationFix copies are only counted.
+_MISSION_TOPIC = re.compile(r"^/(vehicle/\d+/(state|location)|tracks|decision|tasks/\d+|summary|truth/fires|"
+                            r"truth/events|mavlink/(in|out)/\d+)$")
+
+
+def is_mission_topic(topic: str) -> bool:
+    """A topic of the log contract (mission/topics.py)."""
+    return bool(_MISSION_TOPIC.match(topic))
+
+
 def analysis_topic(topic: str) -> bool:
+    """Topics the analysis decodes; MAVLink records and LocationFix copies are only counted."""
     return not (topic.startswith("/mavlink/") or topic.endswith("/location"))
 
 
@@ -317,6 +328,11 @@ def read_run(path: str | Path, want: Callable[[str], bool] = analysis_topic,
     st = scan.status
     if st.n_messages == 0 and not st.truncated and not scan.channels:
         raise LogError(f"{mcap_path}: an MCAP file without any channel or message")
+    ours = [c.topic for c in scan.channels.values() if is_mission_topic(c.topic)]
+    if scan.channels and not ours:
+        shown = ", ".join(sorted(f"{c.topic} ({c.message_encoding})" for c in scan.channels.values())[:6])
+        raise LogError(f"{mcap_path}: an MCAP file, but not a firefight mission log (none of the topics of "
+                       f"mission/topics.py; it has {shown})")
     for recs in records.values():
         recs.sort(key=lambda r: r[0])  # stable: equal times keep their file order
     if st.truncated and st.last_log_time_s is not None:

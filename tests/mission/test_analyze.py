@@ -345,7 +345,22 @@ def _file(d: Path, data: bytes) -> Path:
     return d
 
 
+def _foreign_mcap(d: Path) -> Path:
+    """A valid MCAP from some other program (a ROS 2 camera bag)."""
+    from mcap.writer import Writer
+
+    with open(d / "bag.mcap", "wb") as f:
+        w = Writer(f)
+        w.start()
+        sid = w.register_schema("sensor_msgs/msg/Image", "ros2msg", b"uint32 height")
+        cid = w.register_channel("/camera/image_raw", "cdr", sid)
+        w.add_message(cid, log_time=1, publish_time=1, data=b"\0" * 16)
+        w.finish()
+    return d
+
+
 @pytest.mark.parametrize("make, message", [
+    (_foreign_mcap, "not a firefight mission log"),
     (lambda d: d / "nope", "no such file or directory"),
     (lambda d: d, "no .mcap file"),
     (lambda d: _file(d, b"\x89PNG\r\n\x1a\n" + b"\0" * 100), "not an MCAP file"),
