@@ -3,5 +3,14 @@
 
 from .copter import COPTER_DEFAULT_PARAMS, CopterAutopilot
 from .guidance import NavState, drop_footprint, retardant_throw_m
+from .plane import PLANE_DEFAULT_PARAMS, PlaneAutopilot
 
-__all__ = ["CopterAutopilot", "COPTER_DEFAULT_PARAMS", "NavState", "drop_footprint", "retardant_throw_m"]
+__all__ = [
+    "CopterAutopilot",
+    "COPTER_DEFAULT_PARAMS",
+    "PlaneAutopilot",
+    "PLANE_DEFAULT_PARAMS",
+    "NavState",
+    "drop_footprint",
+    "retardant_throw_m",
+]

@@ -147,9 +147,7 @@ class CopterAutopilot(MissionSequencer):
                 self.mode = prev
                 return MavResult.FAILED
         elif mode == CopterMode.RTL:
-            self._phase = "rtl_climb"
-            self.tgt_e, self.tgt_n = s.e_m, s.n_m
-            self.tgt_alt = max(s.u_m, self.params["RTL_ALT"] / 100.0)
+            self._enter_rtl()
         elif mode == CopterMode.LAND:
             self._start_land(s.e_m, s.n_m)
         elif mode == CopterMode.GUIDED:
@@ -238,7 +236,7 @@ class CopterAutopilot(MissionSequencer):
                 self._phase = "goto"
                 self.tgt_e, self.tgt_n = s.e_m, s.n_m
         elif cmd == MavCmd.NAV_RETURN_TO_LAUNCH:
-            self.set_mode_internal_rtl()
+            self._enter_rtl()
         elif cmd == MavCmd.NAV_LAND:
             self._start_land(e, n)
             self._phase = "land_goto" if math.hypot(e - s.e_m, n - s.n_m) > 1.0 else "land"
@@ -250,7 +248,8 @@ class CopterAutopilot(MissionSequencer):
             if cmd in (MavCmd.NAV_WAYPOINT, MavCmd.NAV_LOITER_TIME):
                 self._hold_s = max(item.param1, 0.0)
 
-    def set_mode_internal_rtl(self) -> None:
+    def _enter_rtl(self) -> None:
+        """RTL: climb to RTL_ALT (or stay higher), fly home, hover RTL_LOIT_TIME, land."""
         s = self._s
         self._phase = "rtl_climb"
         self.tgt_e, self.tgt_n = s.e_m, s.n_m
@@ -307,6 +306,8 @@ class CopterAutopilot(MissionSequencer):
     def _guidance(self, s: NavState) -> None:
         """Phase logic: what target the cascade tracks this tick."""
         ph = self._phase
+        if ph not in ("takeoff", "land") and self.landed_state in (_TAKEOFF, _LANDING):
+            self.landed_state = _IN_AIR  # a new command ended the take-off or the landing
         if ph == "takeoff":
             if s.u_m >= self.tgt_alt - 1.0:
                 self.landed_state = _IN_AIR

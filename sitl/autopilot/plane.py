@@ -59,7 +59,7 @@ _LANDED, _IN_AIR = 1, 2
 
 #: Loop gains for the JSBSim C130 (tuned on altitude steps and loiter entries).
 _K = {"gamma_p": 0.5, "gamma_i": 0.3, "theta_p": 10.0, "theta_i": 0.3, "q_d": 4.0,
-      "roll_p": 1.0, "roll_i": 0.5}
+      "roll_p": 1.5, "roll_i": 1.5, "roll_rate": 25.0}
 _MODES = frozenset({PlaneMode.AUTO, PlaneMode.RTL, PlaneMode.LOITER, PlaneMode.CIRCLE, PlaneMode.GUIDED,
                     PlaneMode.FBWA})
 
@@ -101,6 +101,7 @@ class PlaneAutopilot(MissionSequencer):
         self._i_roll = 0.0
         self._i_theta = 0.0
         self._alpha_trim = 0.1
+        self.pitch_demand_rad = 0.0
         self.out = (0.0, 0.0, 0.0, 0.5)
         self.on_circle_s = 0.0  # time spent on the current loiter circle (RTL reload uses it)
 
@@ -322,7 +323,7 @@ class PlaneAutopilot(MissionSequencer):
         rate_d = clip(_K["roll_p"] * e_phi, -0.17, 0.17)
         if abs(e_phi) < 0.1:  # integrate near the target only: no wind-up during a roll-in
             self._i_roll = clip(self._i_roll + _K["roll_i"] * e_phi * dt, -0.3, 0.3)
-        aileron = clip(8.0 * (rate_d - s.p_rad_s) + self._i_roll, -1.0, 1.0)
+        aileron = clip(_K["roll_rate"] * (rate_d - s.p_rad_s) + self._i_roll, -1.0, 1.0)
         r_coord = G * math.tan(s.roll_rad) / v * math.cos(s.pitch_rad)
         rudder = clip(-6.0 * (r_coord - s.r_rad_s) - 3.0 * s.beta_rad, -1.0, 1.0)
         # longitudinal: path angle -> pitch attitude -> elevator (negative = nose up on the C130)
@@ -341,7 +342,7 @@ class PlaneAutopilot(MissionSequencer):
         self._alpha_trim += min(1.0, dt / 10.0) * (s.alpha_rad * cphi - self._alpha_trim)
         theta_d = gamma_d + self._alpha_trim / cphi + _K["gamma_p"] * eg + self._i_gamma
         theta_d = clip(theta_d, math.radians(p["LIM_PITCH_MIN"] / 100.0), math.radians(p["LIM_PITCH_MAX"] / 100.0))
-        self.dbg_theta_d = theta_d
+        self.pitch_demand_rad = theta_d  # kept for inspection
         e_th = theta_d - s.pitch_rad
         self._i_theta = clip(self._i_theta + _K["theta_i"] * e_th * dt, -0.5, 0.5)
         elevator = clip(-(_K["theta_p"] * e_th + self._i_theta) + _K["q_d"] * s.q_rad_s, -1.0, 1.0)

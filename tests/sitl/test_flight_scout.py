@@ -54,8 +54,16 @@ def test_scout_satisfies_the_vehicle_contract(scenario):
     assert v.landed_state == 1 and not v.armed and v.battery_remaining_pct == 100
 
 
-def test_takeoff_to_30m_and_hold_within_2m(scenario):
+@pytest.mark.parametrize("wind_m_s", [0.0, 8.0])
+def test_takeoff_to_30m_and_hold_within_2m(scenario, wind_m_s):
     v = ScoutVehicle(1, scenario, (50.0, 50.0, 0.0))
+    if wind_m_s:  # steady wind from the south-west plus JSBSim's MIL-spec turbulence
+        ft = 0.3048
+        v.fdm["atmosphere/wind-north-fps"] = wind_m_s / ft
+        v.fdm["atmosphere/wind-east-fps"] = 0.5 * wind_m_s / ft
+        v.fdm["atmosphere/turb-type"] = 3
+        v.fdm["atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps"] = 15.0 / ft
+        v.fdm["atmosphere/turbulence/milspec/severity"] = 4
     assert v.takeoff(30.0) == MavResult.FAILED  # not armed, not GUIDED
     assert v.set_mode(CopterMode.GUIDED) == MavResult.ACCEPTED
     assert v.arm(True) == MavResult.ACCEPTED and v.armed
@@ -74,7 +82,9 @@ def test_guided_goto_then_land(scenario):
     v.set_mode(CopterMode.GUIDED)
     v.arm(True)
     v.takeoff(20.0)
-    _fly(v, 12.0)
+    states = []
+    _fly(v, 12.0, until=lambda x: states.append(x.landed_state))
+    assert states[0] == 3 and states[-1] == 2  # MAV_LANDED_STATE: TAKEOFF, then IN_AIR
     assert v.goto(60.0, -40.0, 25.0) == MavResult.ACCEPTED
     tr = _fly(v, 40.0)
     assert np.hypot(tr[-1, 1] - 60.0, tr[-1, 2] + 40.0) < 1.0 and abs(tr[-1, 3] - 25.0) < 1.0
@@ -82,7 +92,9 @@ def test_guided_goto_then_land(scenario):
     assert speed.max() <= scenario.scouts.cruise_speed_m_s * 1.1
     v.pop_events()
     assert v.set_mode(CopterMode.LAND) == MavResult.ACCEPTED
-    tr = _fly(v, 120.0, until=lambda x: not x.armed)
+    states = []
+    tr = _fly(v, 120.0, until=lambda x: states.append(x.landed_state) or not x.armed)
+    assert 4 in states  # LANDING on the way down
     assert not v.armed and v.landed_state == 1
     assert v.relative_alt_m < 0.5
     assert np.hypot(tr[-1, 1] - 60.0, tr[-1, 2] + 40.0) < 1.5
@@ -113,7 +125,6 @@ def test_auto_square_mission_passes_within_3m_of_each_corner(scenario):
     assert v.ap.speed_m_s == pytest.approx(8.0)
 
 
-@pytest.mark.slow
 def test_rtl_returns_home_and_lands(scenario):
     v = ScoutVehicle(1, scenario, (30.0, 30.0, 0.0))
     v.set_mode(CopterMode.GUIDED)
@@ -127,3 +138,23 @@ def test_rtl_returns_home_and_lands(scenario):
     tr = _fly(v, 200.0, until=lambda x: not x.armed)
     assert tr[:, 3].max() > 29.0  # climbed to RTL_ALT first
     assert not v.armed and np.hypot(tr[-1, 1] - 30.0, tr[-1, 2] - 30.0) < 1.5
+
+
+def test_auto_mission_from_takeoff_to_landing(scenario):
+    """A whole scout sortie in AUTO: take off, survey legs at speed, land at the mission's end."""
+    frame = LocalFrame.from_site(scenario.site)
+    v = ScoutVehicle(1, scenario, (0.0, 0.0, 0.0))
+    legs = [(0.0, 150.0), (40.0, 150.0), (40.0, 0.0), (80.0, 0.0), (80.0, 150.0)]
+    items = [_wp(frame, 0, 16, 0.0, 0.0, 0.0), _wp(frame, 1, 22, alt=40.0)]
+    items += [_wp(frame, 2 + i, 16, e, n, 40.0) for i, (e, n) in enumerate(legs)]
+    items.append(_wp(frame, 7, 21, 80.0, 160.0, 0.0))
+    v.set_mission(items)
+    v.set_mode(CopterMode.AUTO)
+    v.arm(True)
+    events = []
+    tr = _fly(v, 400.0, until=lambda x: events.extend(x.pop_events()) or (x.t_s > 5 and not x.armed))
+    for e, n in legs:
+        assert np.hypot(np.hypot(tr[:, 1] - e, tr[:, 2] - n), tr[:, 3] - 40.0).min() < 3.0
+    assert not v.armed and np.hypot(tr[-1, 1] - 80.0, tr[-1, 2] - 160.0) < 1.5
+    assert [e.seq for e in events if e.kind == "item_reached"] == list(range(1, 8))
+    assert v.battery_remaining_pct < 100

@@ -176,3 +176,31 @@ def test_drop_with_no_load_left_is_reported(scenario):
     ev = v.pop_events()
     assert [e.kind for e in ev].count("drop") == 1 and v.loads_remaining == 0
     assert any("no retardant" in e.text for e in ev)
+
+
+def test_full_sortie_four_drops_then_rtl_and_reload(scenario):
+    """Four runs over a line of targets, one load each, then home to reload."""
+    sc = scenario.replace(**{"tankers.reload_time_s": 30.0})
+    frame = LocalFrame.from_site(sc.site)
+    base = (sc.site.airbase_e_m, sc.site.airbase_n_m)
+    v = TankerVehicle(2, sc, (base[0], base[1] + holding_radius_m(sc.tankers), 120.0), heading_deg=90.0)
+    items = [_wp(frame, 0, 16, *base, 0.0)]
+    seq = 1
+    for k in range(4):  # alternate east- and west-bound runs 3 km apart
+        e0, e1 = (0.0, 3000.0) if k % 2 == 0 else (3000.0, 0.0)
+        n = 400.0 * k
+        items.append(_wp(frame, seq, 16, e0, n, 120.0))
+        items.append(_wp(frame, seq + 1, 16, 1500.0, n, 120.0, param2=10.0))
+        items.append(_wp(frame, seq + 2, 183, param1=DROP_SERVO_CHANNEL, param2=DROP_SERVO_PWM_RELEASE))
+        items.append(_wp(frame, seq + 3, 16, e1, n, 120.0))
+        seq += 4
+    v.set_mission(items)
+    v.set_mode(PlaneMode.AUTO)
+    events = []
+    _fly(v, 1500.0, events=events, until=lambda x: x.custom_mode == PlaneMode.RTL)
+    drops = [e.footprint for e in events if e.kind == "drop"]
+    assert len(drops) == 4 and v.loads_remaining == 0
+    for k, fp in enumerate(drops):  # each release one throw past its drop point, on the run's line
+        assert abs(fp.center_n_m - 400.0 * k) < 40.0
+    _fly(v, v.t_s + 600.0, events=events, until=lambda x: x.loads_remaining == sc.tankers.capacity_drops)
+    assert v.loads_remaining == sc.tankers.capacity_drops
