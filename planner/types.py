@@ -140,7 +140,8 @@ class TankerState:
 
     ``position_m``/``heading_rad`` are where the tanker will be at ``available_at_s`` (the
     caller's job, e.g. the airbase after a reload). ``min_turn_radius_m`` holds at
-    ``cruise_speed_m_s``; a bank-limited coordinated turn has ``R ∝ v^2`` (``turn_radius_m``).
+    ``cruise_speed_m_s`` (give it or ``omega_max_rad_s``: ``R = v / omega``); a bank-limited
+    coordinated turn has ``R ∝ v^2`` (``turn_radius_m``).
     """
 
     id: int
@@ -149,21 +150,26 @@ class TankerState:
     v_min_m_s: float
     v_max_m_s: float
     cruise_speed_m_s: float
-    omega_max_rad_s: float
-    min_turn_radius_m: float
-    loads_remaining: int
-    battery_time_left_s: float
+    omega_max_rad_s: float | None = None
+    min_turn_radius_m: float | None = None
+    loads_remaining: int = 1
+    battery_time_left_s: float = math.inf
     available_at_s: float = 0.0
     home_m: np.ndarray | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "position_m", _arr(self.position_m, (2,)))
+        # Either turn limit determines the other at cruise speed: R = v / omega.
+        if self.min_turn_radius_m is None and self.omega_max_rad_s:
+            object.__setattr__(self, "min_turn_radius_m", self.cruise_speed_m_s / self.omega_max_rad_s)
+        if self.omega_max_rad_s is None and self.min_turn_radius_m:
+            object.__setattr__(self, "omega_max_rad_s", self.cruise_speed_m_s / self.min_turn_radius_m)
         if self.home_m is not None:
             object.__setattr__(self, "home_m", _arr(self.home_m, (2,)))
         if not (0.0 <= self.v_min_m_s <= self.cruise_speed_m_s <= self.v_max_m_s and self.v_max_m_s > 0):
             raise ValueError(f"tanker {self.id}: need 0 <= v_min <= cruise <= v_max, v_max > 0")
-        if not (self.min_turn_radius_m > 0 and self.omega_max_rad_s > 0):
-            raise ValueError(f"tanker {self.id}: turn radius and omega_max must be positive")
+        if not (self.min_turn_radius_m and self.min_turn_radius_m > 0 and self.omega_max_rad_s > 0):
+            raise ValueError(f"tanker {self.id}: give a positive omega_max_rad_s or min_turn_radius_m")
 
     def speed_m_s(self, source: str) -> float:
         """The speed the bounds assume: ``"cruise"`` (default) or ``"max"`` (paper, Eq. 23)."""

@@ -74,6 +74,10 @@ def test_tanker_from_scenario_turn_radius():
     assert tk.turn_radius_m(2 * v) == pytest.approx(4 * tk.min_turn_radius_m)
     with pytest.raises(ValueError):
         TankerState(1, (0, 0), 0.0, 90.0, 80.0, 85.0, 0.1, 500.0, 1, 100.0)
+    with pytest.raises(ValueError):
+        TankerState(1, (0, 0), 0.0, 50.0, 80.0, 60.0)  # no turn limit at all
+    assert TankerState(1, (0, 0), 0.0, 50.0, 80.0, 60.0, omega_max_rad_s=0.1).min_turn_radius_m == pytest.approx(600.0)
+    assert TankerState(1, (0, 0), 0.0, 50.0, 80.0, 60.0, min_turn_radius_m=300.0).omega_max_rad_s == pytest.approx(0.2)
 
 
 def test_planner_config_from_scenario_and_validation():
