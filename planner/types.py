@@ -168,6 +168,8 @@ class TankerState:
             object.__setattr__(self, "home_m", _arr(self.home_m, (2,)))
         if not (0.0 <= self.v_min_m_s <= self.cruise_speed_m_s <= self.v_max_m_s and self.v_max_m_s > 0):
             raise ValueError(f"tanker {self.id}: need 0 <= v_min <= cruise <= v_max, v_max > 0")
+        if not (np.all(np.isfinite(self.position_m)) and math.isfinite(self.heading_rad)):
+            raise ValueError(f"tanker {self.id}: position_m and heading_rad must be finite")
         if not (self.min_turn_radius_m and self.min_turn_radius_m > 0 and self.omega_max_rad_s > 0):
             raise ValueError(f"tanker {self.id}: give a positive omega_max_rad_s or min_turn_radius_m")
 
@@ -280,6 +282,7 @@ class WaypointPlan:
     """A tanker's waypoint list. Times are seconds after ``now_s`` (the planning time).
 
     ``t_ub_s`` is ``None`` when no bound exists (and then ``points`` is empty).
+    ``skipped_ids``: targets left out because their mean position or velocity was not finite.
     """
 
     points: tuple[DropPoint, ...]
@@ -289,6 +292,7 @@ class WaypointPlan:
     order: tuple[int, ...]
     path_length_m: float
     tanker_id: int | None = None
+    skipped_ids: tuple[int, ...] = ()
 
     @property
     def n_points(self) -> int:
@@ -298,7 +302,8 @@ class WaypointPlan:
         """JSON-ready (no NaN/inf: ``t_ub_s`` is null when there is no bound)."""
         return {"points": [p.to_dict() for p in self.points], "t_ub_s": self.t_ub_s,
                 "guarantee": self.guarantee, "cut_reason": self.cut_reason, "order": list(self.order),
-                "path_length_m": self.path_length_m, "n_points": self.n_points, "tanker_id": self.tanker_id}
+                "path_length_m": self.path_length_m, "n_points": self.n_points, "tanker_id": self.tanker_id,
+                "skipped_ids": list(self.skipped_ids)}
 
 
 @dataclass(frozen=True)

@@ -61,6 +61,7 @@ class _Problem:
         counts = np.bincount(label, minlength=len(self.zones))
         self.vel = np.stack([np.bincount(label, vel[:, a], len(self.zones)) for a in (0, 1)], axis=1) / counts[:, None]
         self._zeta: dict[int, float] = {}
+        self.skipped: tuple[int, ...] = ()
 
     def zeta(self, z: int) -> float:
         """Zone speed quantile: each of m members at level ``1-(1-alpha)^(1/m)``, so the
@@ -144,7 +145,7 @@ class _Problem:
 def _plan(prob: _Problem, route, pieces, reason) -> WaypointPlan:
     tk, cfg = prob.tanker, prob.cfg
     if not route:
-        return WaypointPlan((), None if reason == "no_bound" else 0.0, 1.0, reason, (), 0.0, tk.id)
+        return WaypointPlan((), None if reason == "no_bound" else 0.0, 1.0, reason, (), 0.0, tk.id, prob.skipped)
     arr, exp, tebs, headings, length = pieces
     pts = []
     order: list[int] = []
@@ -155,7 +156,19 @@ def _plan(prob: _Problem, route, pieces, reason) -> WaypointPlan:
         pts.append(DropPoint(float(aim[0]), float(aim[1]), ids, float(arr[j]), float(tebs[j]),
                              float(exp[j]), float(headings[j])))
     return WaypointPlan(tuple(pts), float(arr[-1]), bounds.guarantee_probability(cfg.alpha, len(route)),
-                        reason, tuple(order), length, tk.id)
+                        reason, tuple(order), length, tk.id, prob.skipped)
+
+
+def _finite_targets(targets):
+    """Targets with finite means, and the ids of those left out (bad input is dropped, not fatal)."""
+    good, skipped = [], []
+    for t in targets:
+        p, v = np.asarray(t.position_m, dtype=float), np.asarray(t.velocity_m_s, dtype=float)
+        if p.shape == (2,) and v.shape == (2,) and np.all(np.isfinite(p)) and np.all(np.isfinite(v)):
+            good.append(t)
+        else:
+            skipped.append(int(t.id))
+    return good, tuple(skipped)
 
 
 def build_waypoint_list(targets, tanker: TankerState, *, now_s: float = 0.0, config: PlannerConfig | None = None,
@@ -168,10 +181,11 @@ def build_waypoint_list(targets, tanker: TankerState, *, now_s: float = 0.0, con
     a valid answer (the first point failed: recruit another tanker).
     """
     cfg = config or PlannerConfig()
-    targets = list(targets)
+    targets, skipped = _finite_targets(targets)
     if not targets:
-        return WaypointPlan((), 0.0, 1.0, "exhausted", (), 0.0, tanker.id)
+        return WaypointPlan((), 0.0, 1.0, "exhausted", (), 0.0, tanker.id, skipped)
     prob = _Problem(targets, tanker, now_s, cfg, first_id)
+    prob.skipped = skipped
     cap = tanker.loads_remaining if cfg.max_points is None else min(tanker.loads_remaining, cfg.max_points)
     if cap <= 0:
         return _plan(prob, [], None, "capacity")

@@ -106,6 +106,16 @@ def test_steiner_zone_members_share_one_point():
         assert math.hypot(z.e_m - t.position_m[0], z.n_m - t.position_m[1]) <= CFG.steiner_delta_m
 
 
+def test_non_finite_tracks_are_skipped_not_fatal():
+    bad = LinearGaussianTarget(42, (np.nan, 3.0), (0.0, 0.0), np.eye(2), np.eye(2) * 1e-4)
+    plan = build_waypoint_list(ROW[:2] + [bad], tanker(), config=CFG)
+    assert plan.skipped_ids == (42,) and plan.n_points == 2
+    assert build_waypoint_list([bad], tanker(), config=CFG).skipped_ids == (42,)
+    json.dumps(plan.to_dict(), allow_nan=False)
+    with pytest.raises(ValueError):
+        tanker(pos=(np.inf, 0.0))
+
+
 def test_bad_first_id():
     with pytest.raises(ValueError):
         build_waypoint_list(ROW, tanker(), config=CFG, first_id=99)
