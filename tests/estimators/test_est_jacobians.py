@@ -50,7 +50,8 @@ def test_process_jacobian_matches_finite_differences(x, dt, k):
     np.testing.assert_allclose(fx(x, dt, k) - fx(x0, dt, k), np.r_[x[:2], 0, 0, 0], rtol=1e-12, atol=1e-9)
     np.testing.assert_allclose(process_jacobian(x0, dt, k), F, rtol=0, atol=0)
     F_fd = central_jacobian(lambda s: fx(s, dt, k), x0)
-    np.testing.assert_allclose(F, F_fd, rtol=1e-5, atol=1e-10)
+    # rounding error of a central difference: ~ eps * |f| / h with h = 1e-6 (relative)
+    np.testing.assert_allclose(F, F_fd, rtol=1e-5, atol=1e-9 * max(1.0, np.abs(fx(x0, dt, k)).max()))
 
 
 @settings(max_examples=200, deadline=None)
