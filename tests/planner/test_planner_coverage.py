@@ -116,3 +116,24 @@ def test_stationary_case1_is_the_flown_dubins_length():
     assert flown / speed <= plan.t_ub_s
     assert flown / speed == pytest.approx(plan.t_ub_s, rel=1e-3)
     assert plan.path_length_m == pytest.approx(flown, rel=1e-3)
+
+
+def test_position_teb_bounds_the_miss_probability():
+    """E|q - aim|^2 = trace P(t), so by Markov P(miss the drop radius) <= trace P(t) / r^2 <= TEB."""
+    rng = np.random.default_rng(7)
+    targets = [LinearGaussianTarget(i, rng.uniform(200, 1200, 2), rng.normal(0, 0.3, 2), np.eye(2) * 30.0,
+                                    np.eye(2) * 0.02, 0.05) for i in range(5)]
+    cfg = PlannerConfig(case=2, teb_radius_m=30.0, steiner_delta_m=1.0)
+    tk = _tanker(30.0, 100.0)
+    plan = build_waypoint_list(targets, tk, config=cfg)
+    assert plan.n_points >= 2
+    by_id = {t.id: t for t in targets}
+    for p in plan.points:
+        t = by_id[p.track_ids[0]]
+        x0 = rng.multivariate_normal(t.position_m, t.position_cov_m2, SAMPLES)
+        u = rng.multivariate_normal(t.velocity_m_s, t.velocity_cov, SAMPLES)
+        tau = p.expected_arrival_s  # the tanker flies to the aim point and is there at this time
+        q = x0 + u * tau + rng.normal(scale=math.sqrt(t.process_noise_m2_s * tau), size=x0.shape)
+        miss = np.mean(np.hypot(*(q - (p.e_m, p.n_m)).T) > cfg.teb_radius_m)
+        assert miss <= p.teb + 0.01
+        assert 0.0 < p.teb <= 1.0
