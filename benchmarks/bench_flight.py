@@ -34,14 +34,15 @@ def _bare_fdms(scenario):
     return fdms
 
 
-def _time_bare(scenario, sim_s: float) -> float:
+def _time_bare(scenario, sim_s: float) -> tuple[float, float]:
+    """(wall-clock, CPU-time) real-time factors of JSBSim alone."""
     fdms = _bare_fdms(scenario)
     n = int(sim_s * scenario.sim.jsbsim_rate_hz)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(n):
         for fdm in fdms:
             fdm.run()
-    return sim_s / (time.perf_counter() - t0)
+    return sim_s / (time.perf_counter() - t0), sim_s / (time.process_time() - c0)
 
 
 def _team_flying(scenario):
@@ -65,17 +66,18 @@ def _team_flying(scenario):
     return team, t
 
 
-def _time_team(scenario, sim_s: float, step_s: float = 0.05) -> tuple[float, int]:
+def _time_team(scenario, sim_s: float, step_s: float = 0.05) -> tuple[float, float, int]:
+    """(wall-clock, CPU-time) real-time factors of the team, and how many crashed."""
     team, t = _team_flying(scenario)
     t_end = t + sim_s
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     while t < t_end - 1e-9:
         t += step_s
         for v in team:
             v.step_to(t)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     crashed = sum(getattr(v, "crashed", False) for v in team)
-    return sim_s / wall, crashed
+    return sim_s / wall, sim_s / cpu, crashed
 
 
 def run(quick: bool = False) -> str:
@@ -88,10 +90,11 @@ def run(quick: bool = False) -> str:
     bare, ours, crashed = [], [], 0
     for _ in range(reps):  # interleaved, so both see the same machine load
         bare.append(_time_bare(sc, sim_s))
-        rtf, c = _time_team(sc, sim_s)
+        *rtf, c = _time_team(sc, sim_s)
         ours.append(rtf)
         crashed += c
-    mb, mo = statistics.median(bare), statistics.median(ours)
+    mb, mo = statistics.median(b[0] for b in bare), statistics.median(o[0] for o in ours)
+    cb, co = statistics.median(b[1] for b in bare), statistics.median(o[1] for o in ours)
     n_s, n_t = sc.scouts.count, sc.tankers.count
     rate, ap = sc.sim.jsbsim_rate_hz, sc.sim.autopilot_rate_hz
     lines = [
@@ -101,10 +104,14 @@ def run(quick: bool = False) -> str:
         f"autopilots at {ap:g} Hz, {sim_s:g} s of flight per repetition, median of {reps}; scouts on",
         "GUIDED legs at search altitude, tankers in their holding pattern. No MAVLink, no world.",
         "",
-        "| configuration | real-time factor (median) | ratio to ceiling |",
-        "|---|---:|---:|",
-        f"| JSBSim alone, same five aircraft, fixed inputs (ceiling) | {mb:.0f}x | 1.00 |",
-        f"| our vehicles + autopilots (`sitl.vehicles.make_team`) | {mo:.0f}x | {mo / mb:.2f} |",
+        "| configuration | real-time factor, wall clock | ratio | per CPU second | ratio |",
+        "|---|---:|---:|---:|---:|",
+        f"| JSBSim alone, same five aircraft, fixed inputs (ceiling) | {mb:.0f}x | 1.00 | {cb:.0f}x | 1.00 |",
+        f"| our vehicles + autopilots (`sitl.vehicles.make_team`) | {mo:.0f}x | {mo / mb:.2f} | {co:.0f}x | "
+        f"{co / cb:.2f} |",
+        "",
+        "Wall clock is what a run sees on this shared 2-core machine; \"per CPU second\" (simulated",
+        "seconds per second of this process's CPU time) is what the code costs, whatever the load.",
         "",
         f"Goal for the whole SITL with MAVLink: >= 30x. Crashed vehicles over all runs: {crashed}.",
     ]

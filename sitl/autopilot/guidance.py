@@ -27,7 +27,9 @@ __all__ = [
     "decode_item_position",
     "MissionSequencer",
     "retardant_throw_m",
+    "release_point",
     "drop_footprint",
+    "RETARDANT_DRAG_TAU_S",
 ]
 
 G = 9.80665
@@ -246,6 +248,14 @@ def retardant_throw_m(groundspeed_m_s: float, height_m: float, tau_s: float = RE
     """
     t_fall = math.sqrt(2.0 * max(height_m, 0.0) / G)
     return groundspeed_m_s * tau_s * (1.0 - math.exp(-t_fall / tau_s))
+
+
+def release_point(target_e_m: float, target_n_m: float, track_rad: float, groundspeed_m_s: float,
+                  height_m: float) -> tuple[float, float]:
+    """Where to release so that the retardant line is centred on the target (for mission planners:
+    put the DO_SET_SERVO right after a waypoint here, with a small acceptance radius)."""
+    throw = retardant_throw_m(groundspeed_m_s, height_m)
+    return target_e_m - throw * math.sin(track_rad), target_n_m - throw * math.cos(track_rad)
 
 
 def drop_footprint(e_m, n_m, height_m, ve_m_s, vn_m_s, length_m, width_m) -> DropFootprint:

@@ -15,6 +15,7 @@ from sitl.autopilot.guidance import (
     decode_item_position,
     drop_footprint,
     l1_lateral_accel,
+    release_point,
     retardant_throw_m,
     sqrt_controller,
 )
@@ -69,6 +70,14 @@ def test_drop_footprint_lies_ahead_along_the_track():
     c = np.array([fp.center_e_m, fp.center_n_m])
     assert fp.contains(c + 55.0 * along)[0] and not fp.contains(c + 65.0 * along)[0]
     assert fp.contains(c + 18.0 * across)[0] and not fp.contains(c + 22.0 * across)[0]
+
+
+def test_release_point_puts_the_footprint_on_the_target():
+    track = math.radians(250.0)
+    v, h = 62.0, 110.0
+    e, n = release_point(300.0, 400.0, track, v, h)
+    fp = drop_footprint(e, n, h, v * math.sin(track), v * math.cos(track), 120.0, 40.0)
+    assert (fp.center_e_m, fp.center_n_m) == pytest.approx((300.0, 400.0), abs=1e-9)
 
 
 def _item(cmd, e=0.0, n=0.0, z=0.0, frame=6, seq=1, **kw):
