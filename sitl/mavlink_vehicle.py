@@ -185,6 +185,7 @@ class MavlinkVehicle:
         self._last_upload: tuple | None = None  # (sysid, compid, count, wall t) for a lost final ACK
         self._intervals = default_intervals_s()
         self._next_due = {msgid: 0.0 for msgid in self._intervals}
+        self._next_any = 0.0  # earliest due time over all streams
         self._param_names = sorted(vehicle.params)
         self._param_types = {n: self._param_type(v) for n, v in vehicle.params.items()}
         self._param_queue: list[tuple[int, tuple]] = []
@@ -296,19 +297,31 @@ class MavlinkVehicle:
         events = self.vehicle.pop_events()
         for ev in events:
             self._report_event(ev)
-        for msgid, interval in self._intervals.items():
-            if interval > 0 and self.t_s >= self._next_due[msgid]:
-                nxt = self._next_due[msgid] + interval
-                self._next_due[msgid] = nxt if nxt > self.t_s else self.t_s + interval
-                self._send(self._builders[msgid]())
-        self._stream_params()
-        self._mission_timers()
+        if self.t_s >= self._next_any:  # most frames send nothing: skip the scan (40 Hz frames, <= 4 Hz streams)
+            self._send_due()
+        if self._param_queue:
+            self._stream_params()
+        if self._upload is not None:
+            self._mission_timers()
         if self.t_s - self._t_stats >= _STATS_REPORT_S:
             self._t_stats = self.t_s
             if self.stats.rx_malformed > self._reported_malformed:
                 self._reported_malformed = self.stats.rx_malformed
                 self.statustext(f"link: {self.stats.rx_malformed} malformed packets dropped", severity=4)
         return events
+
+    def _send_due(self) -> None:
+        nxt_any = math.inf
+        for msgid, interval in self._intervals.items():
+            if interval <= 0:
+                continue
+            due = self._next_due[msgid]
+            if self.t_s >= due:
+                nxt = due + interval
+                due = self._next_due[msgid] = nxt if nxt > self.t_s else self.t_s + interval
+                self._send(self._builders[msgid]())
+            nxt_any = min(nxt_any, due)
+        self._next_any = nxt_any
 
     def _report_event(self, ev) -> None:
         if ev.kind == "item_reached":
@@ -526,7 +539,7 @@ class MavlinkVehicle:
         else:
             interval = interval_us / 1e6
         self._intervals[msgid] = interval
-        self._next_due[msgid] = self.t_s
+        self._next_due[msgid] = self._next_any = self.t_s
         return MavResult.ACCEPTED
 
     def _request_message(self, msgid: int, msg, addr) -> int:
@@ -544,7 +557,7 @@ class MavlinkVehicle:
         rate = msg.req_message_rate if msg.start_stop else 0
         for msgid in ids:
             self._intervals[msgid] = 1.0 / rate if rate > 0 else 0.0
-            self._next_due[msgid] = self.t_s
+            self._next_due[msgid] = self._next_any = self.t_s
 
     def _on_timesync(self, msg, addr) -> None:
         if msg.tc1 == 0:  # a request: answer with our (sim) clock in ns
