@@ -5,7 +5,14 @@ Independent of MAVLink, Zenoh and mission code; the fire's motion comes from sit
 """
 
 from .ekf import FirespotEKF
-from .measurement import Detection, MeasurementNoise, initial_state_from_detection, simulate_clutter, simulate_detection
+from .measurement import (
+    Detection,
+    MeasurementNoise,
+    initial_state_from_detection,
+    simulate_clutter,
+    simulate_detection,
+    simulate_scan,
+)
 from .process import ProcessNoise, forecast
 from .track import Track
 from .tracker import FirespotTracker, TrackerConfig
@@ -16,6 +23,7 @@ __all__ = [
     "ProcessNoise",
     "simulate_detection",
     "simulate_clutter",
+    "simulate_scan",
     "initial_state_from_detection",
     "FirespotEKF",
     "FirespotTracker",

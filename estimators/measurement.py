@@ -18,6 +18,7 @@ the derivatives blow up overhead (d = 0). We use the per-axis looking angles of 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -34,6 +35,7 @@ __all__ = [
     "initial_state_from_detection",
     "simulate_detection",
     "simulate_clutter",
+    "simulate_scan",
     "literal_angles",
 ]
 
@@ -128,6 +130,20 @@ class Detection:
             return "noise standard deviations must be > 0"
         return None
 
+    def to_dict(self) -> dict:
+        """Plain dict of the fields (e.g. for the MAVLink message or JSON)."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Detection:
+        """Inverse of :meth:`to_dict`; ValueError naming missing or unknown keys."""
+        names = [f.name for f in dataclasses.fields(cls)]
+        missing = [n for n in names if n not in d]
+        extra = [k for k in d if k not in names]
+        if missing or extra:
+            raise ValueError(f"Detection fields: missing {missing}, unknown {extra}")
+        return cls(**{n: (int(d[n]) if n == "scout_sysid" else float(d[n])) for n in names})
+
     @classmethod
     def from_truth(cls, spot, scout_enu, rng: np.random.Generator, noise: MeasurementNoise, t_s: float | None = None,
                    scout_sysid: int = 0) -> Detection:
@@ -218,6 +234,22 @@ def simulate_clutter(scout_enu, footprint_radius_m: float, rng: np.random.Genera
         theta_meas_rad=float(rng.uniform(-math.pi, math.pi)), intensity_kw_m=float(rng.uniform(*intensity_range_kw_m)),
         angle_std_rad=noise.angle_std_rad, r_std=noise.r_std, u_std=noise.u_std, theta_std_rad=noise.theta_std_rad,
     )
+
+
+def simulate_scan(spots, scout_enu, rng: np.random.Generator, noise: MeasurementNoise, footprint_radius_m: float,
+                  t_s: float, scout_sysid: int = 0, detection_probability: float = 1.0, clutter_rate_per_s: float = 0.0,
+                  dt_s: float = 0.0) -> list[Detection]:
+    """One camera frame: every spot whose ground distance to the scout is within the footprint is
+    detected with ``detection_probability``; plus Poisson(``clutter_rate_per_s * dt_s``) false
+    detections. One shared model for the SITL camera and the policy environment."""
+    p = np.asarray(scout_enu, dtype=float)
+    out = []
+    for s in spots:
+        if math.hypot(s.x_m - p[0], s.y_m - p[1]) <= footprint_radius_m and rng.uniform() < detection_probability:
+            out.append(simulate_detection(s, p, rng, noise, t_s=t_s, scout_sysid=scout_sysid))
+    for _ in range(rng.poisson(clutter_rate_per_s * dt_s) if clutter_rate_per_s > 0 else 0):
+        out.append(simulate_clutter(p, footprint_radius_m, rng, noise, t_s=t_s, scout_sysid=scout_sysid))
+    return out
 
 
 def literal_angles(q, scout_enu) -> np.ndarray:

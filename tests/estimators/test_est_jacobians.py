@@ -1,6 +1,11 @@
-"""Every Jacobian against central finite differences over random states (hypothesis)."""
+"""Every Jacobian against central finite differences over random states (hypothesis).
+
+Derandomised so CI is reproducible; ``EST_HYPOTHESIS_EXAMPLES=5000`` explores more.
+"""
 
 from __future__ import annotations
+
+import os
 
 import numpy as np
 import scipy.linalg
@@ -18,6 +23,7 @@ from estimators.process import (
 )
 
 K = 1.0 / 60.0
+N_EX = int(os.environ.get("EST_HYPOTHESIS_EXAMPLES", "200"))
 
 states = st.tuples(
     st.floats(-2000, 2000), st.floats(-2000, 2000),  # qx, qy
@@ -39,7 +45,7 @@ def central_jacobian(f, x, rel=1e-6):
     return np.column_stack(cols)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=N_EX, deadline=None, derandomize=True)
 @given(states, dts, scales)
 def test_process_jacobian_matches_finite_differences(x, dt, k):
     F = process_jacobian(x, dt, k)
@@ -54,7 +60,7 @@ def test_process_jacobian_matches_finite_differences(x, dt, k):
     np.testing.assert_allclose(F, F_fd, rtol=1e-5, atol=1e-9 * max(1.0, np.abs(fx(x0, dt, k)).max()))
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=N_EX, deadline=None, derandomize=True)
 @given(states, poses)
 def test_measurement_jacobian_matches_finite_differences(x, pose):
     H = measurement_jacobian(x, pose)
@@ -62,7 +68,7 @@ def test_measurement_jacobian_matches_finite_differences(x, pose):
     np.testing.assert_allclose(H, H_fd, rtol=1e-5, atol=1e-9)
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=N_EX // 2, deadline=None, derandomize=True)
 @given(st.lists(states, min_size=1, max_size=6), scales)
 def test_batched_jacobian_equals_scalar_one(xs, k):
     X = np.array(xs)
@@ -72,7 +78,7 @@ def test_batched_jacobian_equals_scalar_one(xs, k):
         np.testing.assert_allclose(j, process_jacobian(x, 1.0, k)[:2, 2:], rtol=1e-12, atol=1e-15)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=N_EX // 3, deadline=None, derandomize=True)
 @given(states, dts, scales)
 def test_process_noise_is_the_exact_discretisation(x, dt, k):
     """Van Loan's matrix exponential (independent of our closed form) gives the same Q(dt)."""

@@ -7,7 +7,14 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from estimators import Detection, MeasurementNoise, initial_state_from_detection, simulate_clutter, simulate_detection
+from estimators import (
+    Detection,
+    MeasurementNoise,
+    initial_state_from_detection,
+    simulate_clutter,
+    simulate_detection,
+    simulate_scan,
+)
 from estimators.measurement import literal_angles, measure, measurement_jacobian, measurement_residual, wrap_angle
 
 NOISE = MeasurementNoise(0.01, 0.5, 0.5, 0.1)
@@ -62,3 +69,35 @@ def test_literal_paper_angles_are_unobservable_and_ours_are_not():
         np.testing.assert_allclose(lit, literal_angles(p[:2] + [25.0, 0.0], p), atol=1e-12)
     H = measurement_jacobian([130.0, 95.0, 6.0, 5.0, 3.1], p)
     assert np.linalg.matrix_rank(H) == 5
+
+
+def test_detection_dict_round_trip_and_errors():
+    rng = np.random.default_rng(2)
+    d = simulate_detection(SPOT, POSE, rng, NOISE, t_s=4.0, scout_sysid=7)
+    assert Detection.from_dict(d.to_dict()) == d
+    bad = d.to_dict()
+    del bad["r_std"]
+    bad["extra"] = 1
+    try:
+        Detection.from_dict(bad)
+    except ValueError as exc:
+        assert "r_std" in str(exc) and "extra" in str(exc)
+    else:
+        raise AssertionError("expected ValueError")
+
+
+def test_simulated_scan_detection_probability_and_clutter_rate():
+    rng = np.random.default_rng(3)
+    inside = SimpleNamespace(**{**SPOT.__dict__, "x_m": 125.0, "y_m": 104.0})
+    outside = SimpleNamespace(**{**SPOT.__dict__, "x_m": 200.0, "y_m": 100.0})
+    n_real = n_clutter = 0
+    frames = 4000
+    for k in range(frames):
+        dets = simulate_scan([inside, outside], POSE, rng, NOISE, 30.0, t_s=k * 0.5, scout_sysid=1,
+                             detection_probability=0.9, clutter_rate_per_s=0.4, dt_s=0.5)
+        for d in dets:
+            near = math.hypot(*(d.ground_enu - (125.0, 104.0))) < 3.0 and abs(d.r_meas - SPOT.r) < 3.0
+            n_real += near
+            n_clutter += not near
+    assert abs(n_real / frames - 0.9) < 0.02
+    assert abs(n_clutter / frames - 0.2) < 0.03
