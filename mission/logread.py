@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from io import BytesIO
 from pathlib import Path
 
+import numpy as np
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.records import Channel, Schema
@@ -243,8 +244,8 @@ class McapScan:
 class RunLog:
     """Decoded records of one run: ``records[topic] = [(t_s, payload), ...]`` in log-time order.
 
-    ``t_s`` is the message log time (sim time, s). For a truncated file the records at the very
-    last log time are dropped (that instant may be only partly written), so everything up to
+    ``t_s`` is the message log time (sim time, s). A truncated file is cut back to the window every
+    periodic stream still covers (:func:`_cut_to_complete_window`), so everything up to
     ``status.last_log_time_s`` is complete.
     """
 
@@ -336,17 +337,36 @@ def read_run(path: str | Path, want: Callable[[str], bool] = analysis_topic,
     for recs in records.values():
         recs.sort(key=lambda r: r[0])  # stable: equal times keep their file order
     if st.truncated and st.last_log_time_s is not None:
-        _drop_last_instant(records, st)
+        _cut_to_complete_window(records, st)
     scenario, note = _load_scenario(run_dir, records)
     return RunLog(run_dir, mcap_path, st, records, scenario, note)
 
 
-def _drop_last_instant(records: dict, st: ReadStatus) -> None:
-    last = max((recs[-1][0] for recs in records.values() if recs), default=None)
-    if last is None:
+def _periodic(recs: list[tuple[float, dict]]) -> bool:
+    """A stream written at a steady rate (states, tracks, truth snapshots), not an event topic."""
+    if len(recs) < 10:
+        return False
+    gaps = np.diff([r[0] for r in recs])
+    return float(np.median(gaps)) <= 5.0
+
+
+def _cut_to_complete_window(records: dict, st: ReadStatus) -> None:
+    """Keep only the window of sim time that every stream of a cut file still covers.
+
+    Each topic is written in time order, but topics from different sources interleave with a lag
+    (the referee's truth runs ahead of the ground station's own view, by tens of sim seconds at
+    high speed-ups). So the usable end is the earliest last time among the periodic streams, and
+    the last instant itself may be partly written: records at or after it are dropped, and
+    everything before ``st.last_log_time_s`` is complete.
+    """
+    ends = [recs[-1][0] for recs in records.values() if _periodic(recs)]
+    if not ends:
+        ends = [max(recs[-1][0] for recs in records.values())] if records else []
+    if not ends:
         return
+    cutoff = min(ends)
     for topic in list(records):
-        records[topic] = [r for r in records[topic] if r[0] < last]
+        records[topic] = [r for r in records[topic] if r[0] < cutoff]
         if not records[topic]:
             del records[topic]
     st.last_log_time_s = max((recs[-1][0] for recs in records.values() if recs), default=None)

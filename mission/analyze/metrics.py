@@ -28,7 +28,11 @@ Definitions (docs/ANALYSIS.md has the table):
 * ``t_ub_coverage``: share of ``done`` tasks whose service time (``service_time_s``, else
   ``t - dispatched_t``) is at most the ``t_ub_s`` predicted at dispatch.
 * ``teb_ok_fraction``: share of dispatched points whose TEB value is within ``E = teb_radius_m^2``.
-* Decision latency percentiles: numpy's linear-interpolation percentiles of ``latency_ms``.
+* ``decisions``: DECISION messages of the policy (``stage`` "choose" or absent), as the ground
+  station's summary counts them; its latency percentiles are numpy's linear-interpolation
+  percentiles of their ``latency_ms`` (idle event to command). ``planner_dispatches``: the
+  ``stage == "dispatch"`` messages (the planner tasking a tanker), whose ``latency_ms`` is the
+  planning time (``planning_latency_p50_ms``).
 * Tracker: position RMSE of confirmed tracks against their matched truth fire, and the share of
   (sample, axis) errors inside the filter's own 3-sigma.
 """
@@ -74,6 +78,8 @@ METRICS = [
     MetricSpec("exploit_decisions", "exploit decisions"),
     MetricSpec("decision_latency_p50_ms", "decision latency p50", "ms"),
     MetricSpec("decision_latency_p99_ms", "decision latency p99", "ms"),
+    MetricSpec("planner_dispatches", "planner dispatch decisions"),
+    MetricSpec("planning_latency_p50_ms", "planning latency p50", "ms"),
     MetricSpec("track_rmse_m", "track position RMSE (confirmed, matched)", "m"),
     MetricSpec("track_3sigma_fraction", "track errors inside 3-sigma", "fraction"),
 ]
@@ -293,12 +299,16 @@ def compute_metrics(log: RunLog) -> dict:
     m["t_ub_coverage"] = _fraction(r["service_time_s"] <= r["t_ub_s"] for r in service)
     e_max = _scenario_value(log, "mission", "teb_radius_m", 20.0) ** 2
     m["teb_ok_fraction"] = _fraction(v <= e_max for v in _dispatch_tebs(log))
-    decisions = [d for _, d in log.topic(topics.TOPIC_DECISION)]
+    all_dec = [d for _, d in log.topic(topics.TOPIC_DECISION)]
+    decisions = [d for d in all_dec if d.get("stage", "choose") != "dispatch"]
     m["decisions"] = len(decisions)
     m["exploit_decisions"] = sum(d.get("action") == "exploit" for d in decisions)
     lat = [float(d["latency_ms"]) for d in decisions if d.get("latency_ms") is not None]
     m["decision_latency_p50_ms"] = float(np.percentile(lat, 50)) if lat else None
     m["decision_latency_p99_ms"] = float(np.percentile(lat, 99)) if lat else None
+    plan = [float(d["latency_ms"]) for d in all_dec if d.get("stage") == "dispatch" and d.get("latency_ms") is not None]
+    m["planner_dispatches"] = sum(d.get("stage") == "dispatch" for d in all_dec)
+    m["planning_latency_p50_ms"] = float(np.percentile(plan, 50)) if plan else None
     if errors:
         sq = [r["err_e_m"] ** 2 + r["err_n_m"] ** 2 for r in errors]
         m["track_rmse_m"] = math.sqrt(sum(sq) / len(sq))

@@ -99,7 +99,8 @@ def _why(d: dict) -> str:
 def _decision_rows(log: RunLog) -> list[list]:
     rows = []
     for t, d in log.topic(topics.TOPIC_DECISION)[:DECISION_ROWS_MAX]:
-        rows.append([t, d.get("scout"), str(d.get("policy")), str(d.get("action")), d.get("track_id"),
+        rows.append([t, d.get("scout"), str(d.get("policy")), str(d.get("stage", "choose")), str(d.get("action")),
+                     d.get("track_id"),
                      d.get("tanker"), d.get("t_ub_s"), d.get("guarantee"), d.get("latency_ms"), _why(d)])
     return rows
 
@@ -150,6 +151,7 @@ def build_report(log: RunLog, out_dir: str | Path, csv: bool = False,
             "yes" if (r["t_ub_s"] is not None and r["service_time_s"] is not None
                       and r["service_time_s"] <= r["t_ub_s"]) else "no",
             ", ".join(fmt(v) for v in r["teb"])] for r in service_table(log)]
+    n_dec = len(log.topic(topics.TOPIC_DECISION))
     text = _header(log) + [
         "", "## Summary", "", "Recomputed from the raw messages (definitions: docs/ANALYSIS.md).", "",
         _summary_section(log, m), "",
@@ -162,10 +164,10 @@ def build_report(log: RunLog, out_dir: str | Path, csv: bool = False,
         _table(["tanker", "task", "done at (s)", "T_UB (s)", "service (s)", "covered", "TEB (m^2)"], svc), "",
         "## Fires and reward", "", "![reward](figures/reward.png)", "",
         "## Decision log", "",
-        f"{m['decisions']} decisions" + (f" (first {DECISION_ROWS_MAX} shown; all in csv/decisions.csv)"
-                                         if m["decisions"] > DECISION_ROWS_MAX else "") + ".", "",
-        _table(["t (s)", "scout", "policy", "action", "track", "tanker", "T_UB (s)", "guarantee", "latency (ms)",
-                "why"], _decision_rows(log)), "",
+        f"{n_dec} decision messages" + (f" (first {DECISION_ROWS_MAX} shown; all in csv/decisions.csv)"
+                                         if n_dec > DECISION_ROWS_MAX else "") + ".", "",
+        _table(["t (s)", "scout", "policy", "stage", "action", "track", "tanker", "T_UB (s)", "guarantee",
+                "latency (ms)", "why"], _decision_rows(log)), "",
         "## Log contents", "",
         _table(["topic", "messages"], [[f"`{k}`", v] for k, v in sorted(log.status.topics.items())]), ""]
     path = out / "report.md"

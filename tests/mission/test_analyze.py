@@ -83,7 +83,12 @@ def reference(recs: dict, sc) -> dict:
     first = tasks[tasks.status.isin(["uploaded", "flying"])].drop_duplicates(["tanker", "task_id"])
     tebs = [p["teb"] for pts in first.points for p in pts]
     m["teb_ok_fraction"] = float(np.mean([v <= sc.mission.teb_radius_m**2 for v in tebs])) if tebs else None
-    dec = frame(recs, "/decision")
+    all_dec = frame(recs, "/decision")
+    stage = all_dec["stage"] if "stage" in all_dec else pd.Series("choose", index=all_dec.index)
+    dec = all_dec[stage.fillna("choose") != "dispatch"]
+    plan = all_dec[stage == "dispatch"]
+    m["planner_dispatches"] = len(plan)
+    m["planning_latency_p50_ms"] = float(plan.latency_ms.quantile(0.5)) if len(plan) else None
     m["decisions"] = len(dec)
     m["exploit_decisions"] = int((dec.action == "exploit").sum())
     m["decision_latency_p50_ms"] = float(dec.latency_ms.quantile(0.5)) if len(dec) else None
@@ -249,8 +254,8 @@ def test_tables_in_the_report_equal_the_raw_messages(run, report):
     dec = recs["/decision"]
     assert len(drows) == len(dec)
     for row, (t, d) in zip(drows, dec):
-        assert close(row[0], t) and int(row[1]) == d["scout"] and row[3] == d["action"]
-        assert close(row[8], d["latency_ms"])
+        assert close(row[0], t) and int(row[1]) == d["scout"] and row[4] == d["action"]
+        assert row[3] == d.get("stage", "choose") and close(row[9], d["latency_ms"])
     with open(run.mcap_path, "rb") as f:
         summ = make_reader(f).get_summary()
     counts = {summ.channels[c].topic: n for c, n in summ.statistics.channel_message_counts.items()}
