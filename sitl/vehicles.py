@@ -58,6 +58,7 @@ class _JSBSimVehicle:
         self._sub = max(1, int(round(rate / scenario.sim.autopilot_rate_hz)))
         self._frame = 0
         self._crashed = False
+        self._battery_fs = False  # critical-battery failsafe has fired
         self._frozen = False  # skip JSBSim while resting disarmed on the ground
         self._events: list[VehicleEvent] = []
         self.s = NavState()
@@ -105,7 +106,13 @@ class _JSBSimVehicle:
         if self.battery.step(dt, self.throttle_pct / 100.0, self.ap.armed):
             self.ap.say(f"Battery low: {self.battery.remaining_pct}%", 4)
             self.ap.emit("battery_low")
+        if self.battery.fraction <= 0.0 and self.ap.armed and not self._battery_fs:
+            self._battery_fs = True
+            self._battery_failsafe()
         self._after_tick(s, dt)
+
+    def _battery_failsafe(self) -> None:
+        """Battery (fuel) exhausted: ArduPilot's critical-battery action (BATT_FS_CRT_ACT)."""
 
     def _after_tick(self, s: NavState, dt: float) -> None:
         """Hook for subclasses."""
@@ -327,6 +334,14 @@ class ScoutVehicle(_JSBSimVehicle):
         # A disarmed copter resting on its gear does not move: stop integrating it (saves CPU).
         self._frozen = not ap.armed and ap.landed_state == 1 and self.s.agl_m < 0.05 and abs(self.s.vu_m_s) < 0.05
 
+    def _battery_failsafe(self) -> None:
+        # BATT_FS_CRT_ACT = 1 (LAND); the model keeps the motors running (no brown-out)
+        if self.ap.landed_state == 1:
+            self.ap.arm(False)
+        elif self.ap.mode != CopterMode.LAND:
+            self.ap.set_mode(CopterMode.LAND)
+        self.ap.say("Battery failsafe: LAND", 2)
+
     @property
     def throttle_pct(self) -> float:
         return 100.0 * self.ap.out[3]
@@ -431,11 +446,21 @@ class TankerVehicle(_JSBSimVehicle):
         self.ap.emit("drop", seq=self.ap.current_seq, footprint=fp)
         self.ap.say(f"Drop {tk.capacity_drops - self._loads}/{tk.capacity_drops} released")
 
+    def _battery_failsafe(self) -> None:
+        # BATT_FS_CRT_ACT = 2 (RTL); the engines keep running on the "empty" fuel (no dead-stick
+        # model), so an RTL tanker still reaches the airbase and is refuelled by the reload
+        if self.ap.mode != PlaneMode.RTL:
+            self.ap.mission_stop()
+            self.ap.mode = PlaneMode.RTL
+            self.ap._start_rtl()
+        self.ap.say("Fuel failsafe: RTL", 2)
+
     def _reload(self) -> None:
         for nd in self._nd_mass:
             nd.set_double_value(self._load_lbs)
         self._loads = self.scenario.tankers.capacity_drops
         self.battery.refill()
+        self._battery_fs = False
         self._rtl_home_s = 0.0
         self.ap.say(f"Reloaded {self._loads} loads, refuelled")
 

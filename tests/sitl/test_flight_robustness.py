@@ -132,6 +132,22 @@ def test_battery_follows_the_logged_throttle(scenario):
     assert 0 < v.battery_time_left_s < scenario.scouts.battery_s * 1.5
 
 
+def test_empty_battery_lands_the_scout(scenario):
+    sc = scenario.replace(**{"scouts.battery_s": 30.0})
+    v = _airborne_scout(sc, alt_m=20.0)
+    assert v.battery_remaining_pct < 70
+    tr = []
+    for k in range(1, 241):
+        v.step_to(12.0 + 0.25 * k)
+        tr.append(v.relative_alt_m)
+        if not v.armed:
+            break
+    ev = v.pop_events()
+    assert "battery_low" in [e.kind for e in ev]
+    assert any("Battery failsafe" in e.text for e in ev)
+    assert not v.armed and v.landed_state == 1 and tr[-1] < 0.5
+
+
 def test_tanker_rejects_what_it_cannot_do(scenario):
     with pytest.raises(ValueError):
         TankerVehicle(2, scenario, (0.0, 0.0, 120.0), airborne=False)
