@@ -17,7 +17,14 @@ from sitl.dialect import mavlink as mav
 from sitl.dialect import mavutil_connection
 from sitl.vehicle_api import MissionItem
 
-__all__ = ["Client", "LossyRelay", "SitlThread"]
+__all__ = ["Client", "LossyRelay", "SitlThread", "free_port"]
+
+
+def free_port(kind: int = socket.SOCK_DGRAM) -> int:
+    """A port the OS says is free on 127.0.0.1 right now (tests/conftest.py's, importable by name)."""
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
 
 
 class Client:

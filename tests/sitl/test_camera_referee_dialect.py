@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import free_port
+from mavclient import free_port
 from scipy import stats
 
 from sitl.camera import Camera, CameraFrame, footprint_radius_m

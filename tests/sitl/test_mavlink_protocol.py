@@ -10,9 +10,8 @@ import socket
 import time
 
 import pytest
-from conftest import free_port
 from kinematic_vehicle import KinematicVehicle
-from mavclient import Client, LossyRelay, SitlThread
+from mavclient import Client, LossyRelay, SitlThread, free_port
 
 from sitl.dialect import mavlink as mav
 from sitl.geo import LocalFrame

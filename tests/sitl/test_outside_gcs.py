@@ -19,8 +19,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import free_port
-from mavclient import Client
+from mavclient import Client, free_port
 
 from sitl.dialect import mavlink as mav
 from sitl.geo import LocalFrame

@@ -12,8 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import free_port
-from mavclient import Client
+from mavclient import Client, free_port
 
 from sitl.dialect import mavlink as mav
 from sitl.vehicle_api import CopterMode

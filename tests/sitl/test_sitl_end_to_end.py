@@ -15,8 +15,7 @@ import time
 import numpy as np
 import pytest
 import zenoh
-from conftest import free_port
-from mavclient import Client, SitlThread
+from mavclient import Client, SitlThread, free_port
 
 from estimators.measurement import Detection
 from sitl.dialect import mavlink as mav
