@@ -59,8 +59,13 @@ def lam_max(c) -> float:
     return (a + d) / 2 + math.sqrt(((a - d) / 2) ** 2 + b * b)
 
 
-def reference(recs: dict, sc) -> dict:
-    """Every summary metric, recomputed without mission.analyze."""
+def reference(recs: dict, sc, truth_from: str = "world") -> dict:
+    """Every summary metric, recomputed without mission.analyze.
+
+    ``truth_from="world"`` takes fire positions from a FireWorld replaying the recorded drops
+    (exact for a scripted log, whose drops are the world's); ``"snapshots"`` from the recorded
+    truth snapshots (a flown log: the SITL's own release differs from what the ground station saw).
+    """
     ev = frame(recs, "/truth/events")
     ign = ev[ev.kind == "ignite"].drop_duplicates("spot_id")
     out = ev[ev.kind == "out"].drop_duplicates("spot_id")
@@ -93,7 +98,7 @@ def reference(recs: dict, sc) -> dict:
     m["exploit_decisions"] = int((dec.action == "exploit").sum())
     m["decision_latency_p50_ms"] = float(dec.latency_ms.quantile(0.5)) if len(dec) else None
     m["decision_latency_p99_ms"] = float(dec.latency_ms.quantile(0.99)) if len(dec) else None
-    m.update(_world_replay(recs, sc, tasks))
+    m.update(_world_replay(recs, sc, tasks) if truth_from == "world" else _snapshot_replay(recs, sc, tasks))
     found = ev[ev.kind == "all_found"]
     m["time_to_find_all_s"] = float(found._t.iloc[0]) if len(found) else m["time_to_find_all_recomputed_s"]
     m["end_t_s"] = max(rs[-1][0] for rs in recs.values())
@@ -144,6 +149,79 @@ def _world_replay(recs: dict, sc, tasks: pd.DataFrame) -> dict:
     e = np.array(errs).reshape(-1, 4)
     return {"drops": len(hits), "drop_accuracy": float(np.mean(hits)) if hits else None,
             "drop_miss_median_m": float(np.median([x for x in misses if x is not None])) if hits else None,
+            "time_to_find_all_recomputed_s": t_find,
+            "track_rmse_m": float(np.sqrt(np.mean(e[:, 0] ** 2 + e[:, 1] ** 2))) if len(e) else None,
+            "track_3sigma_fraction": float(np.mean(np.abs(e[:, :2]) <= 3 * e[:, 2:])) if len(e) else None}
+
+
+class Snapshots:
+    """Truth positions at any time from the recorded TRUTH_FIRES (vectorised lookup)."""
+
+    def __init__(self, recs: dict):
+        snaps = recs.get("/truth/fires", [])
+        self.t = np.array([t for t, _ in snaps])
+        self.fires = [pd.DataFrame(p["fires"], columns=["id", "e_m", "n_m", "ve_m_s", "vn_m_s"]) for _, p in snaps]
+        ev = frame(recs, "/truth/events")
+        self.out_t = dict(zip(ev[ev.kind == "out"].drop_duplicates("spot_id").spot_id,
+                              ev[ev.kind == "out"].drop_duplicates("spot_id")._t))
+
+    def at(self, t: float, strictly_before: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        k = int(np.searchsorted(self.t, t, side="left" if strictly_before else "right")) - 1
+        if k < 0:
+            return np.zeros(0, int), np.zeros((0, 2))
+        f = self.fires[k]
+        out = np.array([self.out_t.get(i, np.inf) for i in f.id])
+        keep = (out >= t) if strictly_before else (out > t)
+        f = f[keep]
+        dt = t - self.t[k]
+        return f.id.to_numpy(), np.column_stack([f.e_m + f.ve_m_s * dt, f.n_m + f.vn_m_s * dt])
+
+
+def _snapshot_replay(recs: dict, sc, tasks: pd.DataFrame) -> dict:
+    """The geometric metrics brute force from the truth snapshots (for a flown log)."""
+    snap = Snapshots(recs)
+    drops = tasks[tasks.status == "drop"]
+    L, W = sc.tankers.drop_length_m, sc.tankers.drop_width_m
+    hits, misses = [], []
+    for _, d in drops.iterrows():
+        _ids, xy = snap.at(d._t, strictly_before=True)
+        h = math.radians(d.heading_deg)
+        rel = xy - [d.drop_e_m, d.drop_n_m]
+        along = rel @ [math.sin(h), math.cos(h)]
+        across = rel @ [math.cos(h), -math.sin(h)]
+        hits.append(bool(np.any((np.abs(along) <= L / 2) & (np.abs(across) <= W / 2))))
+        if len(xy):
+            misses.append(float(np.min(np.hypot(*rel.T))))
+    ev = frame(recs, "/truth/events")
+    ign = ev[ev.kind == "ignite"].drop_duplicates("spot_id")
+    scout_states = [(t, s) for topic, rs in recs.items() if topic.endswith("/state") for t, s in rs
+                    if s["kind"] == "scout"]
+    track_msgs = recs.get("/tracks", [])
+    items = sorted([(t, 0, s) for t, s in scout_states] + [(t, 1, m) for t, m in track_msgs]
+                   + [(t, 2, None) for t in snap.out_t.values()], key=lambda x: (x[0], x[1]))
+    r_fp = math.tan(math.radians(sc.scouts.camera_half_angle_deg))
+    found, t_find, errs = set(), None, []
+    for t, kind, obj in items:
+        ids, xy = snap.at(t)
+        if kind == 0 and len(ids):
+            near = np.hypot(*(xy - [obj["e_m"], obj["n_m"]]).T) <= obj["u_m"] * r_fp
+            found |= set(ids[near].tolist())
+        elif kind == 1:
+            for tr in obj["tracks"]:
+                if not tr["confirmed"] or not len(ids):
+                    continue
+                dist = np.hypot(*(xy - [tr["e_m"], tr["n_m"]]).T)
+                k = int(np.argmin(dist))
+                if dist[k] <= max(sc.mission.teb_radius_m, 3 * math.sqrt(lam_max(tr["cov_en_m2"]))):
+                    found.add(int(ids[k]))
+                    c = tr["cov_en_m2"]
+                    errs.append((tr["e_m"] - xy[k, 0], tr["n_m"] - xy[k, 1], math.sqrt(c[0]), math.sqrt(c[3])))
+        alive = {int(i) for i, ti in zip(ign.spot_id, ign._t) if ti <= t and snap.out_t.get(i, np.inf) > t}
+        if t_find is None and len(ign) and alive <= found:
+            t_find = t
+    e = np.array(errs).reshape(-1, 4)
+    return {"drops": len(hits), "drop_accuracy": float(np.mean(hits)) if hits else None,
+            "drop_miss_median_m": float(np.median(misses)) if misses else None,
             "time_to_find_all_recomputed_s": t_find,
             "track_rmse_m": float(np.sqrt(np.mean(e[:, 0] ** 2 + e[:, 1] ** 2))) if len(e) else None,
             "track_3sigma_fraction": float(np.mean(np.abs(e[:, :2]) <= 3 * e[:, 2:])) if len(e) else None}
@@ -211,6 +289,14 @@ def test_every_summary_number_equals_independent_recomputation(run, report):
     m = json.loads((report / "metrics.json").read_text())["metrics"]
     for k, v in ref.items():
         assert (m[k] is None) == (v is None) and (v is None or math.isclose(m[k], v, rel_tol=1e-9)), k
+
+
+def test_snapshot_reference_agrees_with_world_reference(run):
+    """The two reference paths agree on a scripted log (so the flight test's reference is sound)."""
+    recs = raw_records(run.mcap_path)
+    a, b = reference(recs, run.scenario), reference(recs, run.scenario, truth_from="snapshots")
+    for k in a:
+        assert (a[k] is None) == (b[k] is None) and (a[k] is None or math.isclose(a[k], b[k], rel_tol=1e-6)), k
 
 
 def test_numbers_agree_with_the_world_itself(run, report):
