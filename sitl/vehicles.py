@@ -76,6 +76,8 @@ class _JSBSimVehicle:
         return self._frame / self._rate_hz
 
     def step_to(self, t_s: float) -> None:
+        if not math.isfinite(t_s):
+            return
         target = int(math.floor(t_s * self._rate_hz + 1e-6))
         sub = self._sub
         run = self.fdm.run
@@ -387,7 +389,8 @@ class TankerVehicle(_JSBSimVehicle):
         trim_thr = _trim(fdm, nodes)
         home = (scenario.site.airbase_e_m, scenario.site.airbase_n_m)
         ap = PlaneAutopilot(frame, scenario.sim.autopilot_rate_hz, home, params)
-        ap.set_param("AIRSPEED_CRUISE", tk.cruise_speed_m_s)
+        ap.params["AIRSPEED_CRUISE"] = tk.cruise_speed_m_s
+        ap.params["TRIM_ARSPD_CM"] = tk.cruise_speed_m_s * 100.0
         ap.params["ARSPD_FBW_MIN"] = tk.v_min_m_s
         ap.params["ARSPD_FBW_MAX"] = tk.v_max_m_s
         ap.params["LIM_ROLL_CD"] = tk.bank_max_deg * 100.0

@@ -27,7 +27,7 @@ from ..geo import LocalFrame
 from ..vehicle_api import CopterMode, MavResult, MissionItem
 from .guidance import G, MavCmd, MissionSequencer, NavState, clip, decode_item_position, sqrt_controller, wrap_pi
 
-__all__ = ["CopterAutopilot", "COPTER_DEFAULT_PARAMS", "RATE_PER_UNIT_RAD_S"]
+__all__ = ["CopterAutopilot", "COPTER_DEFAULT_PARAMS", "COPTER_PARAM_RANGES", "RATE_PER_UNIT_RAD_S"]
 
 #: F450 FCS: body-rate reference per unit of aileron/elevator/rudder command.
 RATE_PER_UNIT_RAD_S = 0.75
@@ -60,6 +60,17 @@ COPTER_DEFAULT_PARAMS: dict[str, float] = {
     "ATC_ANG_YAW_P": 2.0,
     "BATT_CAPACITY": 5000.0,  # mAh
     "BATT_LOW_VOLT": 14.0,
+}
+
+#: Accepted ranges (ArduCopter's where it documents them; gains: non-negative and bounded).
+COPTER_PARAM_RANGES: dict[str, tuple[float, float]] = {
+    "SYSID_THISMAV": (1, 255), "WPNAV_SPEED": (20, 2000), "WPNAV_SPEED_UP": (10, 1000),
+    "WPNAV_SPEED_DN": (10, 500), "WPNAV_ACCEL": (50, 500), "WPNAV_RADIUS": (5, 1000), "WP_YAW_BEHAVIOR": (0, 3),
+    "RTL_ALT": (200, 300000), "RTL_LOIT_TIME": (0, 60000), "LAND_SPEED": (30, 200), "LAND_SPEED_HIGH": (0, 500),
+    "LAND_ALT_LOW": (100, 10000), "ANGLE_MAX": (1000, 4500), "MOT_THST_HOVER": (0.2, 0.8), "MOT_SPIN_ARM": (0, 0.2),
+    "DISARM_DELAY": (0, 127), "PSC_POSXY_P": (0, 5), "PSC_VELXY_P": (0, 10), "PSC_VELXY_I": (0, 5),
+    "PSC_POSZ_P": (0, 5), "PSC_VELZ_P": (0, 1), "PSC_VELZ_I": (0, 1), "ATC_ANG_RLL_P": (0, 20),
+    "ATC_ANG_PIT_P": (0, 20), "ATC_ANG_YAW_P": (0, 20), "BATT_CAPACITY": (0, 1e6), "BATT_LOW_VOLT": (0, 100),
 }
 
 _LANDED, _IN_AIR, _TAKEOFF, _LANDING = 1, 2, 3, 4
@@ -102,7 +113,10 @@ class CopterAutopilot(MissionSequencer):
 
     # ------------------------------------------------------------------ commands
     def set_param(self, name: str, value: float) -> bool:
-        if name not in self.params:
+        """False for an unknown name or a value outside ``COPTER_PARAM_RANGES`` (PARAM_VALUE then
+        reports the unchanged value, as ArduPilot does)."""
+        lo, hi = COPTER_PARAM_RANGES.get(name, (None, None))
+        if name not in self.params or lo is None or not lo <= value <= hi:
             return False
         self.params[name] = float(value)
         return True

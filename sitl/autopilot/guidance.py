@@ -8,6 +8,7 @@ numpy's per-call overhead on 2-vectors would cost more than the arithmetic.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -146,6 +147,12 @@ def decode_item_position(item: MissionItem, frame: LocalFrame) -> ItemTarget:
     return ItemTarget(e, n, alt)
 
 
+def _sanitized(item: MissionItem) -> MissionItem:
+    """Non-finite params read as 0 (ArduPilot's "unset"); a non-finite z as 0 (= "current altitude")."""
+    bad = {k: 0.0 for k in ("param1", "param2", "param3", "param4", "z") if not math.isfinite(getattr(item, k))}
+    return dataclasses.replace(item, **bad) if bad else item
+
+
 class MissionSequencer:
     """Mission storage and the item pointer with ArduPilot's conventions.
 
@@ -171,7 +178,7 @@ class MissionSequencer:
 
     # -- mission storage
     def set_mission(self, items: list[MissionItem]) -> None:
-        self.items = sorted(items, key=lambda it: it.seq)
+        self.items = sorted((_sanitized(it) for it in items), key=lambda it: it.seq)
         flagged = [it.seq for it in self.items if it.current]
         self.current_seq = flagged[0] if flagged and flagged[0] > 0 else (1 if len(self.items) > 1 else 0)
         if self._active:

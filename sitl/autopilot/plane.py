@@ -31,7 +31,7 @@ from ..geo import LocalFrame
 from ..vehicle_api import DROP_SERVO_CHANNEL, DROP_SERVO_PWM_RELEASE, MavResult, MissionItem, PlaneMode
 from .guidance import G, MavCmd, MissionSequencer, NavState, clip, decode_item_position, l1_lateral_accel, wrap_pi
 
-__all__ = ["PlaneAutopilot", "PLANE_DEFAULT_PARAMS"]
+__all__ = ["PlaneAutopilot", "PLANE_DEFAULT_PARAMS", "PLANE_PARAM_RANGES"]
 
 PLANE_DEFAULT_PARAMS: dict[str, float] = {
     "SYSID_THISMAV": 1.0,
@@ -53,6 +53,15 @@ PLANE_DEFAULT_PARAMS: dict[str, float] = {
     "THR_MAX": 100.0,  # %
     "THR_MIN": 0.0,  # %
     "BATT_CAPACITY": 100000.0,  # mAh of the notional fuel "battery"
+}
+
+#: Accepted ranges (ArduPlane's where it documents them).
+PLANE_PARAM_RANGES: dict[str, tuple[float, float]] = {
+    "SYSID_THISMAV": (1, 255), "AIRSPEED_CRUISE": (5, 100), "TRIM_ARSPD_CM": (500, 10000),
+    "ARSPD_FBW_MIN": (5, 100), "ARSPD_FBW_MAX": (5, 100), "LIM_ROLL_CD": (500, 6000), "LIM_PITCH_MAX": (0, 4500),
+    "LIM_PITCH_MIN": (-4500, 0), "WP_RADIUS": (1, 32767), "WP_LOITER_RAD": (50, 32767), "ALT_HOLD_RTL": (-1, 1e6),
+    "L1_PERIOD": (1, 120), "L1_DAMPING": (0.6, 1.0), "TECS_CLMB_MAX": (0.1, 20), "TECS_SINK_MAX": (0.1, 20),
+    "TRIM_THROTTLE": (0, 100), "THR_MAX": (0, 100), "THR_MIN": (0, 100), "BATT_CAPACITY": (0, 1e7),
 }
 
 _LANDED, _IN_AIR = 1, 2
@@ -107,7 +116,9 @@ class PlaneAutopilot(MissionSequencer):
 
     # ------------------------------------------------------------------ commands
     def set_param(self, name: str, value: float) -> bool:
-        if name not in self.params:
+        """False for an unknown name or a value outside ``PLANE_PARAM_RANGES``."""
+        lo, hi = PLANE_PARAM_RANGES.get(name, (None, None))
+        if name not in self.params or lo is None or not lo <= value <= hi:
             return False
         self.params[name] = float(value)
         if name == "AIRSPEED_CRUISE":

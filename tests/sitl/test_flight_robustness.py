@@ -70,6 +70,8 @@ def test_time_only_moves_forward_and_in_frames(scenario):
     assert v.t_s == pytest.approx(1.0)
     v.step_to(1.004)  # less than a frame at 120 Hz
     assert v.t_s == pytest.approx(1.0)
+    v.step_to(float("nan"))
+    assert v.t_s == pytest.approx(1.0)
 
 
 def test_copter_command_results_follow_arducopter(scenario):
@@ -88,6 +90,8 @@ def test_copter_command_results_follow_arducopter(scenario):
     assert v.set_param("NO_SUCH_PARAM", 1.0) is False
     assert v.set_param("SYSID_THISMAV", 7.0) is False
     assert v.set_param("WPNAV_SPEED", float("nan")) is False
+    assert v.set_param("ANGLE_MAX", 9000.0) is False  # out of range: refused, unchanged
+    assert v.params["ANGLE_MAX"] == 3000.0
     assert v.params["SYSID_THISMAV"] == 1.0
     assert v.arm(False, force=True) == MavResult.ACCEPTED  # ... unless forced
 
@@ -130,6 +134,22 @@ def test_battery_follows_the_logged_throttle(scenario):
         expected += max(0.05, thr / hover) ** 1.5 * dt / scenario.scouts.battery_s
     assert f0 - v.battery.fraction == pytest.approx(expected, rel=1e-6)
     assert 0 < v.battery_time_left_s < scenario.scouts.battery_s * 1.5
+
+
+def test_mission_items_with_non_finite_fields_do_not_break_the_flight(scenario):
+    from sitl.vehicle_api import MissionItem
+
+    v = _airborne_scout(scenario)
+    e, n = v.position_enu_m[:2]
+    lat, lon = v.lat_deg, v.lon_deg
+    nan = float("nan")
+    items = [MissionItem(0, 16), MissionItem(1, 16, x=int(lat * 1e7), y=int((lon + 2e-4) * 1e7), z=nan,
+                                             param1=nan, param2=nan)]
+    v.set_mission(items)
+    v.set_mode(CopterMode.AUTO)
+    v.step_to(v.t_s + 20.0)
+    assert not v.crashed and abs(v.relative_alt_m - 20.0) < 1.0  # z = NaN: keep the altitude
+    assert v.position_enu_m[0] - e > 15.0  # flew east to the item
 
 
 def test_empty_battery_lands_the_scout(scenario):
