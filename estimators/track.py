@@ -196,9 +196,11 @@ class Track:
         raise ValueError(f"method must be 'linear' or 'ellipse', got {method!r}")
 
     # ------------------------------------------------------------------ output
-    def to_dict(self) -> dict:
-        """One entry of the TRACKS payload (mission/topics.py); plain finite floats."""
-        v = self.velocity_m_s
+    def to_dict(self, velocity_m_s=None) -> dict:
+        """One entry of the TRACKS payload (mission/topics.py); plain finite floats.
+
+        ``velocity_m_s`` lets the tracker pass a velocity it computed for all tracks at once."""
+        v = self.velocity_m_s if velocity_m_s is None else velocity_m_s
         return {
             "id": self.id, "e_m": float(self.x[0]), "n_m": float(self.x[1]),
             "ve_m_s": float(v[0]), "vn_m_s": float(v[1]),

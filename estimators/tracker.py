@@ -39,7 +39,7 @@ from scipy.special import ndtr
 from scipy.stats import chi2
 
 from .measurement import DIM_Z, Detection, MeasurementNoise, initial_state_from_detection, wrap_angle
-from .process import DIM_X, ProcessNoise, batch_predict
+from .process import DIM_X, ProcessNoise, batch_predict, batch_velocity_and_jacobian
 from .track import Track, TrackContext
 
 __all__ = ["TrackerConfig", "FirespotTracker", "batch_innovation", "batch_update"]
@@ -157,7 +157,8 @@ class FirespotTracker:
 
     def tracks_payload(self) -> dict:
         """The TRACKS payload of mission/topics.py at the tracker's time."""
-        return {"t": float(self.t_s), "tracks": [t.to_dict() for t in self._tracks]}
+        V = batch_velocity_and_jacobian(self._X, self.cfg.spread_scale_m_s)[0] if self._tracks else []
+        return {"t": float(self.t_s), "tracks": [t.to_dict(v) for t, v in zip(self._tracks, V)]}
 
     # ------------------------------------------------------------------ time
     def predict_to(self, t_s: float) -> None:

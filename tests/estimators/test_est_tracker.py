@@ -228,3 +228,34 @@ def test_payload_shape_ids_and_intensity():
     np.testing.assert_allclose(tr.velocity_m_s, [entry["ve_m_s"], entry["vn_m_s"]])
     np.testing.assert_allclose(tr.position_at(0.0), tr.position_m)
     assert tr.t_s == tracker.t_s == 82.0
+
+
+def test_end_to_end_sweep_over_the_world_model():
+    """A scout sweeps the test map (lawnmower at 40 m, 10 m/s, 1 frame/s, Pd 0.95, 0.5 clutter/s): every
+    world fire ends up as one confirmed track whose 99.9% ellipse holds the truth; no others."""
+    from estimators import simulate_scan
+    from sitl.world import FireWorld
+
+    sc = load_scenario("test")
+    world = FireWorld(sc, seed=2)
+    tracker = FirespotTracker(sc)
+    rng = np.random.default_rng(0)
+    radius = tracker.cfg.footprint_radius_m(40.0)
+    t = 0.0
+    for lane in range(int(sc.map.height_m // 40) + 1):  # east-west lanes 40 m apart (footprint 28 m)
+        xs = np.arange(0.0, sc.map.width_m + 1, 10.0)
+        for x in xs if lane % 2 == 0 else xs[::-1]:
+            world.advance_to(t)
+            pose = (float(x), 20.0 + 40.0 * lane, 40.0)
+            spots = [world.spot(i) for i in world.alive_ids()]
+            dets = simulate_scan(spots, pose, rng, NOISE, radius, t_s=t, scout_sysid=1,
+                                 detection_probability=0.95, clutter_rate_per_s=0.5, dt_s=1.0)
+            tracker.update(t, dets, scout_poses={1: pose})
+            t += 1.0
+    truth = world.snapshot().spots
+    conf = tracker.confirmed_tracks()
+    assert len(conf) == len(truth) > 0
+    for s in truth:
+        tr = _nearest_track(tracker, np.array([s.x_m, s.y_m]))
+        e = tr.position_m - (s.x_m, s.y_m)
+        assert tr.confirmed and e @ np.linalg.solve(tr.position_cov_at(0.0), e) < 13.8  # chi2(0.999, 2)
