@@ -232,7 +232,7 @@ class VehicleProxy:
     def send(self, msg) -> None:
         self.link.send(self.sysid, msg)
 
-    def command(self, command: int, *params: float, retries: int = 3, timeout_s: float = 1.0) -> int:
+    def command(self, command: int, *params: float, retries: int = 4, timeout_s: float = 0.5) -> int:
         """COMMAND_LONG with retries until its COMMAND_ACK; returns MAV_RESULT_ACCEPTED or raises."""
         p = [float(x) for x in params] + [0.0] * (7 - len(params))
         mine = self.link.sysid, self.link.compid
@@ -293,7 +293,7 @@ class VehicleProxy:
     def set_mission_current(self, seq: int, **kw) -> int:
         return self.command(mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, seq, **kw)
 
-    def upload_mission(self, items: list, retries: int = 5, timeout_s: float = 1.0) -> None:
+    def upload_mission(self, items: list, retries: int = 8, timeout_s: float = 0.5) -> None:
         """The MAVLink mission upload protocol (MISSION_COUNT, item requests, MISSION_ACK).
 
         ``items`` are :class:`sitl.vehicle_api.MissionItem` (item 0 = home, ArduPilot style).

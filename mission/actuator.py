@@ -1,0 +1,136 @@
+"""The live actuator: the core's intents as MAVLink commands, one worker thread per vehicle.
+
+Blocking exchanges (COMMAND_ACK retries, the mission upload) run on the vehicle's own worker so
+the mission loop never waits for a slow vehicle; commands to one vehicle stay in order.
+A GUIDED goto has no acknowledgement and is sent at once from the caller's thread (that send is
+the end of a decision's latency). Failures are counted and logged, never raised into the loop:
+the core notices a task that never starts and aborts it.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+
+from sitl.vehicle_api import CopterMode, PlaneMode
+
+from .dialect import mavlink
+from .link import FleetLink, LinkError
+
+__all__ = ["LinkActuator", "RecordingActuator"]
+
+log = logging.getLogger(__name__)
+
+_STREAMS_HZ = (  # message-rate requests on start (ArduPilot streams these anyway; we ask for our rates)
+    (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 5.0),
+    (mavlink.MAVLINK_MSG_ID_MISSION_CURRENT, 2.0),
+    (mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 1.0),
+)
+
+
+class LinkActuator:
+    def __init__(self, link: FleetLink):
+        self.link = link
+        self.errors: list[str] = []
+        self._queues: dict[int, queue.Queue] = {}
+        self._threads: list[threading.Thread] = []
+        self._stop = threading.Event()
+
+    def _submit(self, sysid: int, fn, *args) -> None:
+        q = self._queues.get(sysid)
+        if q is None:
+            q = self._queues[sysid] = queue.Queue()
+            th = threading.Thread(target=self._work, args=(q,), daemon=True, name=f"vehicle-{sysid}")
+            th.start()
+            self._threads.append(th)
+        q.put((fn, args))
+
+    def _work(self, q: queue.Queue) -> None:
+        while not self._stop.is_set():
+            try:
+                fn, args = q.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            try:
+                fn(*args)
+            except LinkError as exc:
+                self.errors.append(str(exc))
+                log.warning("%s", exc)
+
+    def _proxy(self, sysid: int):
+        return self.link.vehicles[sysid]
+
+    def _rates(self, p) -> None:
+        for msgid, hz in _STREAMS_HZ:
+            try:
+                p.set_message_rate(msgid, hz, retries=1, timeout_s=0.5)
+            except LinkError:
+                pass  # a vehicle that keeps its own rates still flies
+
+    # ---------------------------------------------------------------- intents
+    def start_scout(self, sysid: int, alt_m: float) -> None:
+        def run():
+            p = self._proxy(sysid)
+            self._rates(p)
+            p.set_mode(CopterMode.GUIDED)
+            p.arm(True)
+            p.takeoff(alt_m)
+
+        self._submit(sysid, run)
+
+    def start_tanker(self, sysid: int, alt_m: float) -> None:
+        def run():
+            p = self._proxy(sysid)
+            self._rates(p)
+            if p.landed:  # on the ground: arm and climb out in TAKEOFF mode
+                p.arm(True)
+                p.set_mode(PlaneMode.TAKEOFF)
+
+        self._submit(sysid, run)
+
+    def goto(self, sysid: int, e_m: float, n_m: float, alt_m: float) -> None:
+        try:
+            self._proxy(sysid).goto(e_m, n_m, alt_m)
+        except LinkError as exc:
+            self.errors.append(str(exc))
+
+    def fly_mission(self, sysid: int, items) -> None:
+        def run():
+            p = self._proxy(sysid)
+            p.upload_mission(items)
+            p.set_mission_current(1)
+            p.set_mode(PlaneMode.AUTO)
+
+        self._submit(sysid, run)
+
+    def hold(self, sysid: int, kind: str) -> None:
+        mode = PlaneMode.LOITER if kind == "tanker" else CopterMode.LOITER
+        self._submit(sysid, lambda: self._proxy(sysid).set_mode(mode))
+
+    def close(self) -> None:
+        self._stop.set()
+        for th in self._threads:
+            th.join(timeout=1.0)
+
+
+class RecordingActuator:
+    """Collects intents instead of sending them (replays, tests)."""
+
+    def __init__(self):
+        self.calls: list[tuple] = []
+
+    def start_scout(self, sysid, alt_m):
+        self.calls.append(("start_scout", sysid, alt_m))
+
+    def start_tanker(self, sysid, alt_m):
+        self.calls.append(("start_tanker", sysid, alt_m))
+
+    def goto(self, sysid, e_m, n_m, alt_m):
+        self.calls.append(("goto", sysid, round(e_m, 3), round(n_m, 3), alt_m))
+
+    def fly_mission(self, sysid, items):
+        self.calls.append(("fly_mission", sysid, len(items)))
+
+    def hold(self, sysid, kind):
+        self.calls.append(("hold", sysid, kind))

@@ -1,0 +1,340 @@
+"""``python -m mission.ground_station``: fly a whole wildfire mission and log it.
+
+    python -m mission.ground_station --sitl [--scenario NAME|FILE] [--policy sartsa|myopic|egreedy:EPS|FILE]
+        [--speedup X] [--seed N] [--log-dir DIR] [--zenoh-listen ENDPOINT] [--zenoh-connect ENDPOINT]
+        [--max-sim-time S] [--forward udp:HOST:PORT] [--summary-json FILE]
+    python -m mission.ground_station --mavlink udpin:127.0.0.1:14550 --scenario demo   (vehicles already up)
+
+With ``--sitl`` the SITL runs as a child process (own session, so a terminal's Ctrl-C reaches
+only us and we stop it cleanly: SIGINT, then SIGTERM, then SIGKILL). Its output goes to
+``logs/<run-id>/sitl.log``. A bad scenario, URL, endpoint or checkpoint gets one line on stderr
+and exit code 2; a mission that ends (every fire out, or the sim-time limit) exits 0; a mission
+cut short (SITL died, link lost) exits 1; Ctrl-C exits 130 after writing the summary.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import os
+import queue
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from sitl.geo import LocalFrame
+from sitl.scenario import ScenarioError, load_scenario, scenario_to_toml
+
+from . import topics
+from .actuator import LinkActuator
+from .bus import DEFAULT_LISTEN, Bus, BusError
+from .core import MissionCore
+from .link import FleetLink, LinkError, parse_udp_url
+from .planning import PlannerBridge
+from .policies import PolicySpecError, resolve_policy
+from .recorder import Recorder
+from .score import Scorer
+
+__all__ = ["main", "GroundStation", "build_parser", "run_id_for"]
+
+
+class StartError(RuntimeError):
+    """The SITL child or the vehicles did not come up."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="python -m mission.ground_station",
+                                 description="Fly a composite UAV team through a wildfire mission.")
+    ap.add_argument("--sitl", action="store_true", help="start `python -m sitl` for the scenario as a child")
+    ap.add_argument("--mavlink", default=None, help="without --sitl: link URL (default udpin:127.0.0.1:14550)")
+    ap.add_argument("--scenario", default="demo", help="shipped scenario name or TOML path")
+    ap.add_argument("--policy", default="sartsa", help="sartsa | myopic | egreedy:EPS | checkpoint file")
+    ap.add_argument("--speedup", type=float, default=None, help="SITL pacing (0 = as fast as it goes)")
+    ap.add_argument("--seed", type=int, default=None)
+    ap.add_argument("--log-dir", default="logs")
+    ap.add_argument("--zenoh-listen", action="append", default=None, help=f"default {DEFAULT_LISTEN}")
+    ap.add_argument("--zenoh-connect", action="append", default=[])
+    ap.add_argument("--max-sim-time", type=float, default=None, help="stop at this sim time (s)")
+    ap.add_argument("--forward", action="append", default=[], help="mirror vehicle traffic to udp:HOST:PORT")
+    ap.add_argument("--summary-json", default=None)
+    ap.add_argument("--start-timeout", type=float, default=90.0, help="wall s to wait for every vehicle")
+    return ap
+
+
+def run_id_for(scenario: str, policy: str, seed: int, when: dt.datetime | None = None) -> str:
+    when = when or dt.datetime.now(dt.UTC)
+    safe_policy = "".join(c if c.isalnum() or c in "-_." else "-" for c in Path(policy).name)
+    return f"{scenario}-{safe_policy}-s{seed}-{when:%Y%m%dT%H%M%SZ}"
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class _Progress:
+    """One status line: rewritten in place on a TTY, a plain line every few seconds otherwise."""
+
+    def __init__(self, stream=sys.stdout):
+        self.stream = stream
+        self.tty = stream.isatty()
+        self.period_s = 0.5 if self.tty else 5.0
+        self._last = 0.0
+
+    def show(self, text: str, force: bool = False) -> None:
+        now = time.monotonic()
+        if not force and now - self._last < self.period_s:
+            return
+        self._last = now
+        if self.tty:
+            self.stream.write("\r\x1b[2K" + text)
+        else:
+            self.stream.write(text + "\n")
+        self.stream.flush()
+
+    def end(self) -> None:
+        if self.tty:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+class GroundStation:
+    """One mission: bus, recorder, link, (SITL child), core; ``run()`` returns the exit code."""
+
+    def __init__(self, args, scenario, policy, seed: int):
+        self.args, self.sc, self.policy, self.seed = args, scenario, policy, seed
+        self.max_sim_s = args.max_sim_time or scenario.mission.max_sim_time_s
+        self.run_id = run_id_for(scenario.name, policy.name, seed)
+        self.dir = Path(args.log_dir) / self.run_id
+        self.frame = LocalFrame.from_site(scenario.site)
+        self.scorer = Scorer(scenario)
+        self.bus = self.rec = self.link = self.child = self.actuator = self.core = None
+        self.summary: dict | None = None
+        self._q: queue.Queue = queue.Queue()
+        self._last_state_pub: dict[int, tuple[float, float]] = {}
+
+    # ---------------------------------------------------------------- wiring
+    def _sink(self, key: str, payload: dict) -> None:
+        self.bus.publish(key, payload)
+        self.rec.write(topics.zenoh_key_to_topic(key), payload)
+
+    def _on_truth(self, key: str, obj: dict) -> None:
+        """Truth goes to the recorder and the scorer; never to the core."""
+        try:
+            self.rec.write(topics.zenoh_key_to_topic(key), obj)
+        except ValueError:
+            return
+        self.scorer.on_truth(key, obj)
+
+    def _tap(self, direction: str, sysid: int, msg, raw: bytes, t_s: float) -> None:
+        self.rec.write_mavlink(direction, sysid, msg, raw, t_s)
+
+    def _open(self) -> None:
+        self.dir.mkdir(parents=True, exist_ok=True)
+        (self.dir / "scenario.toml").write_text(scenario_to_toml(self.sc), encoding="utf-8")
+        listen = self.args.zenoh_listen if self.args.zenoh_listen is not None else [DEFAULT_LISTEN]
+        self.bus = Bus(listen=listen, connect=self.args.zenoh_connect)
+        meta = {"run_id": self.run_id, "scenario": self.sc.name, "policy": self.policy.name, "seed": self.seed,
+                "started_utc": dt.datetime.now(dt.UTC).isoformat()}
+        self.rec = Recorder(self.dir / f"{self.run_id}.mcap", metadata=meta)
+        self.bus.subscribe(topics.KEY_TRUTH_ALL, self._on_truth)
+        if self.args.sitl:
+            port = _free_udp_port()
+            url = f"udpin:127.0.0.1:{port}"
+        else:
+            url = self.args.mavlink or "udpin:127.0.0.1:14550"
+        self.link = FleetLink(url, self.frame, tap=self._tap)
+        for fwd in self.args.forward:
+            self.link.add_forward(fwd)
+        self.link.on_message(lambda p, m: self._q.put((p.sysid, m, time.perf_counter())))
+        if self.args.sitl:
+            self._start_sitl(self.link.local_port, listen)
+        self.actuator = LinkActuator(self.link)
+        self.core = MissionCore(self.sc, self.policy, self.actuator, self._sink, seed=self.seed,
+                                planner=PlannerBridge(self.sc))
+
+    def _start_sitl(self, port: int, zenoh_listen: list[str]) -> None:
+        cmd = [sys.executable, "-m", "sitl", "--scenario", str(self.dir / "scenario.toml"),
+               "--mavlink-out", f"udp:127.0.0.1:{port}", "--seed", str(self.seed), "--base-port", "0"]
+        if self.args.speedup is not None:
+            cmd += ["--speedup", repr(self.args.speedup)]
+        if zenoh_listen:
+            cmd += ["--zenoh-connect", zenoh_listen[0].replace("0.0.0.0", "127.0.0.1")]
+        cmd += ["--max-sim-time", repr(self.max_sim_s + 60.0)]
+        self._sitl_log = open(self.dir / "sitl.log", "wb")  # noqa: SIM115 - closed in _stop_sitl
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        self.child = subprocess.Popen(cmd, stdout=self._sitl_log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                      start_new_session=True, env=env)
+
+    def _stop_sitl(self) -> None:
+        if self.child is None:
+            return
+        for sig, wait_s in ((signal.SIGINT, 8.0), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
+            if self.child.poll() is not None:
+                break
+            try:
+                self.child.send_signal(sig)
+                self.child.wait(wait_s)
+            except subprocess.TimeoutExpired:
+                continue
+            except ProcessLookupError:
+                break
+        self._sitl_log.close()
+
+    # ---------------------------------------------------------------- loop
+    def _wait_fleet(self) -> None:
+        n = self.sc.scouts.count + self.sc.tankers.count
+        deadline = time.monotonic() + self.args.start_timeout
+        while time.monotonic() < deadline:
+            if self.child is not None and self.child.poll() is not None:
+                raise StartError(f"the SITL exited with code {self.child.returncode} before the vehicles came up "
+                                 f"(see {self.dir / 'sitl.log'})")
+            ready = [p for p in list(self.link.vehicles.values()) if p.has_position]
+            if len(ready) >= n:
+                return
+            time.sleep(0.05)
+        raise StartError(f"only {len(self.link.vehicles)} of {n} vehicles heard within {self.args.start_timeout:.0f} s")
+
+    def _publish_state(self, sysid: int) -> None:
+        view = self.core.views.get(sysid)
+        if view is None or not view.has_position:
+            return
+        last_sim, last_wall = self._last_state_pub.get(sysid, (-1e9, -1e9))
+        now = time.monotonic()
+        if view.t_s - last_sim < 0.5 and now - last_wall < 0.2:
+            return
+        self._last_state_pub[sysid] = (view.t_s, now)
+        state = view.state_dict()
+        state["link_ok"] = self.link.vehicles[sysid].link_ok if sysid in self.link.vehicles else False
+        self._sink(topics.key_vehicle_state(sysid), state)
+        self.rec.write_location(state)
+
+    def _progress_text(self) -> str:
+        core = self.core
+        known = len(core.tracker.confirmed_tracks())
+        out = sum(1 for e in self.scorer.events if e.get("kind") == "out")
+        modes = " ".join(f"{s}:{m}" for s, m in core.mode_names().items())
+        return (f"t={core.t_s:7.1f} s  fires known {known} out {out}  sorties {core.stats.sorties} "
+                f"drops {core.stats.drops}  {modes}")
+
+    def _end_reason(self) -> tuple[bool, str] | None:
+        core = self.core
+        if self.scorer.all_out and core.started:
+            return True, "all fires out (referee)"
+        if core.believed_done():
+            return True, "all fires out (team's belief)"
+        if core.t_s >= self.max_sim_s:
+            return True, "max sim time"
+        if self.child is not None and self.child.poll() is not None:
+            return False, f"SITL exited (code {self.child.returncode})"
+        if core.started and self.link.vehicles and not any(p.link_ok for p in self.link.vehicles.values()):
+            return False, "link lost to every vehicle"
+        return None
+
+    def _loop(self, progress: _Progress) -> tuple[bool, str]:
+        while True:
+            try:
+                sysid, msg, wall = self._q.get(timeout=0.2)
+            except queue.Empty:
+                sysid = None
+            if sysid is not None:
+                self.core.feed(sysid, msg, wall)
+                if msg.get_type() == "GLOBAL_POSITION_INT":
+                    self._publish_state(sysid)
+            end = self._end_reason()
+            if end is not None:
+                return end
+            progress.show(self._progress_text())
+
+    def run(self) -> int:
+        progress = _Progress()
+        finished, reason, code = False, "error", 1
+        try:
+            self._open()
+            print(f"run {self.run_id}: logging to {self.dir}", flush=True)
+            self._wait_fleet()
+            finished, reason = self._loop(progress)
+            code = 0 if finished else 1
+        except KeyboardInterrupt:
+            finished, reason, code = False, "interrupted", 130
+        except (StartError, LinkError, BusError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            finished, reason, code = False, str(exc), 2 if isinstance(exc, (LinkError, BusError)) else 1
+        finally:
+            progress.end()
+            self._finish(finished, reason)
+        return code
+
+    def _finish(self, finished: bool, reason: str) -> None:
+        if self.core is not None:
+            self.summary = self.scorer.summary(self.core, self.policy.name, self.seed, finished, reason)
+            try:
+                self._sink(topics.KEY_SUMMARY, self.summary)
+            except Exception:  # noqa: BLE001 - the summary still reaches stdout and the file
+                pass
+            print(format_summary(self.summary, self.run_id))
+            if self.args.summary_json:
+                Path(self.args.summary_json).write_text(json.dumps(self.summary, indent=2, allow_nan=False) + "\n")
+        if self.actuator is not None:
+            self.actuator.close()
+        self._stop_sitl()
+        if self.link is not None:
+            self.link.close()
+        if self.rec is not None:
+            self.rec.close()
+        if self.bus is not None:
+            self.bus.close()
+
+
+def format_summary(s: dict, run_id: str) -> str:
+    def f(v, unit="", digits=1):
+        if v is None:
+            return "n/a"
+        if isinstance(v, float):
+            return f"{v:.{digits}f}{unit}"
+        return f"{v}{unit}"
+
+    rows = [
+        ("scenario / policy / seed", f"{s['scenario']} / {s['policy']} / {s['seed']}"),
+        ("ended", f"{s['reason']} at t = {s['t']:.1f} s ({'finished' if s['finished'] else 'cut short'})"),
+        ("fires out / total", f"{s['fires_out']} / {f(s['fires_total'])}"),
+        ("time to find all", f(s["time_to_find_all_s"], " s")),
+        ("time to extinguish all", f(s["time_to_extinguish_all_s"], " s")),
+        ("discounted reward", f(s["discounted_reward"], "", 2)),
+        ("sorties / drops", f"{s['sorties']} / {s['drops']}"),
+        ("T_UB coverage", f(s["t_ub_coverage"], "", 2)),
+        ("drop accuracy", f(s["drop_accuracy"], "", 2)),
+        ("decision latency p50 / p99", f"{f(s['decision_latency_p50_ms'], ' ms', 2)} / "
+                                       f"{f(s['decision_latency_p99_ms'], ' ms', 2)}"),
+    ]
+    width = max(len(k) for k, _ in rows)
+    return "\n".join([f"== mission summary ({run_id}) =="] + [f"  {k:<{width}}  {v}" for k, v in rows])
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        sc = load_scenario(args.scenario)
+        if args.max_sim_time is not None and args.max_sim_time <= 0:
+            raise ScenarioError(f"--max-sim-time {args.max_sim_time} must be > 0")
+        if args.mavlink and args.sitl:
+            raise ScenarioError("give either --sitl or --mavlink URL, not both")
+        if args.mavlink:
+            parse_udp_url(args.mavlink)
+        for fwd in args.forward:
+            parse_udp_url(fwd)
+        seed = sc.seed if args.seed is None else args.seed
+        policy = resolve_policy(args.policy, sc)
+    except (ScenarioError, PolicySpecError, LinkError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return GroundStation(args, sc, policy, seed).run()
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

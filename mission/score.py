@@ -1,0 +1,105 @@
+"""The end-of-mission summary: the referee's truth and the ground station's own records.
+
+Truth (``firefight/truth/**``) reaches this class and the recorder only; the mission core never
+sees it. Figures (SUMMARY of :mod:`mission.topics`):
+
+* time to find all / extinguish all: the referee's ``all_found`` / ``all_out`` events;
+* discounted reward: every ``out`` event earns ``100 * I0 / sum(I0 of all spots born)``
+  discounted by ``gamma^t`` (docs/PAPER_NOTES.md: one episode's undiscounted total is 100);
+* T_UB coverage: share of finished tanker tasks whose service time (dispatch to last drop) was
+  within their T_UB;
+* drop accuracy: share of the ground station's drops (release seen in telemetry) for which the
+  referee reported a hit: its ``drop`` events name each live spot inside the footprint;
+* decision latency p50/p99: the core's idle-event-to-command times.
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+
+__all__ = ["Scorer"]
+
+
+class Scorer:
+    def __init__(self, scenario):
+        self.sc = scenario
+        self._lock = threading.Lock()
+        self.fires: dict[int, dict] = {}  # spot id -> last truth entry
+        self.snapshots: list[tuple[float, list]] = []
+        self.events: list[dict] = []
+        self.t_found_all: float | None = None
+        self.t_out_all: float | None = None
+        self.n_alive: int | None = None
+        self.n_truth = 0
+
+    def on_truth(self, key: str, obj: dict) -> None:
+        with self._lock:
+            self.n_truth += 1
+            if key.endswith("/fires"):
+                fires = obj.get("fires", [])
+                for f in fires:
+                    if isinstance(f, dict) and "id" in f:
+                        self.fires.setdefault(f["id"], {}).update(f)
+                self.snapshots.append((float(obj.get("t", 0.0)), fires))
+                del self.snapshots[:-400]
+                self.n_alive = obj.get("n_alive", self.n_alive)
+            elif key.endswith("/events"):
+                self.events.append(obj)
+                kind = obj.get("kind")
+                if kind == "all_found" and self.t_found_all is None:
+                    self.t_found_all = float(obj.get("t", 0.0))
+                elif kind == "all_out" and self.t_out_all is None:
+                    self.t_out_all = float(obj.get("t", 0.0))
+
+    @property
+    def all_out(self) -> bool:
+        return self.t_out_all is not None
+
+    def _reward(self) -> float:
+        i0 = {sid: f.get("initial_intensity_kw_m") for sid, f in self.fires.items()}
+        for e in self.events:
+            if e.get("kind") == "ignite" and e.get("spot_id") is not None and e.get("spot_id") not in i0:
+                i0[e["spot_id"]] = e.get("intensity_kw_m")
+        total = sum(v for v in i0.values() if isinstance(v, (int, float)))
+        if total <= 0:
+            return 0.0
+        g = self.sc.mission.gamma_per_s
+        r = 0.0
+        for e in self.events:
+            if e.get("kind") == "out" and isinstance(i0.get(e.get("spot_id")), (int, float)):
+                r += 100.0 * i0[e["spot_id"]] / total * g ** float(e.get("t", 0.0))
+        return r
+
+    def _drop_hit(self, drop: dict) -> bool | None:
+        """Did the referee see this drop's footprint hold a live spot? (its ``drop`` events name
+        every spot a footprint hit; matched by time, one sim second either way)."""
+        if not self.snapshots and not self.events:
+            return None
+        t = float(drop["t"])
+        return any(e.get("kind") == "drop" and e.get("spot_id") is not None and abs(float(e.get("t", -1e9)) - t) <= 1.0
+                   for e in self.events)
+
+    def summary(self, core, policy_name: str, seed: int, finished: bool, reason: str) -> dict:
+        with self._lock:
+            tasks = core.tasks
+            done = [tk for tk in tasks if tk.status == "done" and tk.t_ub_s is not None and tk.last_drop_t]
+            cover = [tk.last_drop_t - tk.dispatched_t <= tk.t_ub_s for tk in done]
+            hits = [self._drop_hit(d) for d in getattr(core, "drop_log", [])]
+            hits = [h for h in hits if h is not None]
+            lat = np.asarray(core.stats.latencies_ms, dtype=float)
+            n_total = len(self.fires) if self.fires else None
+            n_out = sum(1 for e in self.events if e.get("kind") == "out")
+            return {
+                "t": core.t_s, "scenario": self.sc.name, "policy": policy_name, "seed": int(seed),
+                "time_to_find_all_s": self.t_found_all, "time_to_extinguish_all_s": self.t_out_all,
+                "discounted_reward": self._reward(), "sorties": core.stats.sorties, "drops": core.stats.drops,
+                "t_ub_coverage": (sum(cover) / len(cover)) if cover else None,
+                "drop_accuracy": (sum(hits) / len(hits)) if hits else None,
+                "decision_latency_p50_ms": float(np.percentile(lat, 50)) if lat.size else None,
+                "decision_latency_p99_ms": float(np.percentile(lat, 99)) if lat.size else None,
+                "fires_total": n_total, "fires_out": n_out, "finished": bool(finished), "reason": reason,
+                "decisions": core.stats.decisions, "explore": core.stats.explore, "exploit": core.stats.exploit,
+                "detections": core.stats.detections, "truth_samples": self.n_truth,
+            }
