@@ -132,6 +132,7 @@ def test_mavproxy_connects_shows_modes_lists_mission_fetches_params(tmp_path):
         assert mp.wait_for(r"GUIDED>"), mp.text()
         hb = obs.recv("HEARTBEAT", 5.0, src=1, cond=lambda h: h.custom_mode == CopterMode.GUIDED)
         assert hb is not None  # the vehicle really changed mode
+        assert "fence breach" not in mp.text()  # SYS_STATUS health bits read as ArduPilot's
     finally:
         if mp is not None:
             mp.close()
