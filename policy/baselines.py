@@ -1,0 +1,67 @@
+"""Heuristic policies (paper Sec. VI-A) and our own stronger one.
+
+All take the same plain-data :class:`~policy.encoding.ObservationInput` as the learned policy.
+
+* ``EpsilonGreedy(eps)``: with probability eps exploit a uniformly chosen known fire, otherwise
+  explore; with no known fire, explore (eps = 1: "only explore when there is nothing to exploit").
+* ``Myopic``: exploit the fires this scout found itself (oldest first) until they are out, then
+  explore; no cooperation.
+* ``CoopGreedy`` (ours, "coop"): cooperative and T_UB-aware. Among known fires nobody is servicing
+  and within ``radius_m`` of the scout, take the one with the largest value rate
+  ``I / (travel + observe + T_UB)`` (same duration model as the environment); otherwise explore.
+  The radius keeps scouts near their own sweep: with gamma = 0.999 per 10 s a far detour costs
+  little discount but delays the sweep, which is what finding fires depends on (a version without
+  the radius scored about 5 points lower in a 20-episode check).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .durations import TeamModel, exploit_duration_estimate
+from .encoding import ObservationInput
+
+__all__ = ["EpsilonGreedy", "Myopic", "CoopGreedy"]
+
+
+class EpsilonGreedy:
+    def __init__(self, eps: float):
+        if not 0.0 <= eps <= 1.0:
+            raise ValueError(f"epsilon must be in [0, 1], got {eps}")
+        self.eps = float(eps)
+        self.name = f"egreedy:{self.eps:g}"
+
+    def act(self, inp: ObservationInput, rng: np.random.Generator) -> int:
+        n = len(inp.fires)
+        if n and rng.random() < self.eps:
+            return int(rng.integers(1, n + 1))
+        return 0
+
+
+class Myopic:
+    name = "myopic"
+
+    def act(self, inp: ObservationInput, rng: np.random.Generator) -> int:
+        mine = [(f.track_id, i) for i, f in enumerate(inp.fires, start=1) if f.found_by == inp.agent_index]
+        return min(mine)[1] if mine else 0
+
+
+class CoopGreedy:
+    name = "coop"
+
+    def __init__(self, team: TeamModel, radius_m: float = 300.0):
+        self.team, self.radius_m = team, radius_m
+
+    def act(self, inp: ObservationInput, rng: np.random.Generator) -> int:
+        pe, pn = inp.scouts_e_n[inp.agent_index]
+        best, best_v = 0, 0.0
+        for i, f in enumerate(inp.fires, start=1):
+            if f.being_serviced:
+                continue
+            travel, service = exploit_duration_estimate(pe, pn, f, inp.tankers, inp.t_s, self.team)
+            if travel * self.team.scout_speed_m_s > self.radius_m:
+                continue
+            v = f.intensity_kw_m / (travel + self.team.observe_time_s + service)
+            if v > best_v:
+                best, best_v = i, v
+        return best

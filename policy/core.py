@@ -1,0 +1,410 @@
+"""The MA-POSMDP as a discrete-event, continuous-time simulation (paper Sec. IV-A/B, Alg. 1).
+
+`FirefightCore` is the plain world-facing class; `policy.env.FirefightAEC` is the thin
+PettingZoo adapter over it (PettingZoo's pursuit_base/pursuit split). Ground truth is
+`sitl.world.FireWorld`; nothing here re-implements fire physics.
+
+Time advances from event to event. An *event* is a perception agent (scout) becoming idle; the
+policy is then asked for that scout's next action. Internal events (end of an observation, a
+retardant drop) are processed in time order in between. Actions:
+
+* explore: follow this scout's share of the sweep (`policy.sweep`) until its FOV shows at least
+  one unknown fire (the paper's "exploration adds at most one new target", generalised to all
+  fires seen at that step) or ``explore_max_s`` elapses;
+* exploit fire j (re-exploiting allowed): fly to its predicted position, observe for
+  ``observe_time_s`` (analytic estimator model, below), give the fire to the tanker with the
+  smallest T_UB (`policy.durations`), which drops retardant on the predicted position at its
+  true intercept time (a real `FireWorld.apply_drop`: the outcome is stochastic, the fire may
+  survive); the scout supervises and becomes idle at the bound ``t_obs + T_UB`` (>= the drop).
+
+Observation ("observe" step), an analytic model instead of running the EKF per decision, to keep
+training fast: N = observe_time * obs_rate overhead looking-angle measurements with std
+``sigma_phi`` at altitude h give per-axis position std ``h sigma_phi / sqrt(N)`` (the EKF's
+posterior for an overhead target, where d(phi)/dx = 1/h) and a velocity std from the
+least-squares slope of N equally spaced positions, ``h sigma_phi sqrt(12 / (N (N^2 - 1))) / dt``.
+A single sweep glance (N = 1) gives the position only (velocity std ``initial_speed_std_m_s``).
+Between observations a track's std grows as ``sqrt(sp^2 + (sv tau)^2 + q tau)``.
+Estimates are drawn once from these covariances (truth + noise) and then propagated with the
+estimated velocity, so drops can miss. Data association is perfect (the env knows which spot a
+track belongs to); burn-outs remove the track (the tracker's track death).
+
+Reward: an impulse when retardant puts a spot out, worth its share of 100 (initial intensity over
+the sum of the initial spots' intensities). A spot created by spotting takes ``f / (1 + f)`` of
+its parent's remaining share (f = spotting_intensity_fraction), so the undiscounted total is
+exactly 100 when the team puts every spot out; natural burn-out earns nothing.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from sitl.world import DropFootprint, FireWorld
+
+from .durations import TeamModel, _start, choose_tanker
+from .encoding import KnownFire, MapSpec, ObservationInput, TankerInfo
+from .sweep import coverage_path, split_path
+
+__all__ = ["EnvConfig", "FirefightCore", "EpisodeMetrics"]
+
+_DROP, _OBSERVED, _IDLE = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    explore_max_s: float = 100.0  # an explore action ends after this long even if nothing was found
+    obs_rate_hz: float = 1.0  # looking-angle measurements per second while observing
+    initial_speed_std_m_s: float = 0.1  # velocity prior of a track seen only in one glance
+
+
+@dataclass
+class _Track:
+    track_id: int
+    spot_id: int
+    e: float
+    n: float
+    ve: float
+    vn: float
+    t_obs: float
+    pos_std0: float
+    vel_std: float
+    intensity: float
+    found_by: int
+    exploited: int = 0
+    pending: int = 0
+
+
+@dataclass
+class _Tanker:
+    e: float
+    n: float
+    free_at: float
+    loads: int
+
+
+@dataclass(frozen=True)
+class EpisodeMetrics:
+    discounted_reward: float
+    total_reward: float
+    t_find_all_s: float
+    t_extinguish_all_s: float
+    found_all: bool
+    extinguished_all: bool
+    n_decisions: int
+    n_drops: int
+    t_end_s: float
+
+
+class FirefightCore:
+    """One episode at a time: ``reset(seed)``, then ``observation_input()`` / ``step(a)``."""
+
+    def __init__(self, scenario, config: EnvConfig | None = None):
+        self.sc = scenario
+        self.cfg = config or EnvConfig()
+        self.team = TeamModel.from_scenario(scenario)
+        self.mapspec = MapSpec.from_scenario(scenario)
+        self.n_scouts = scenario.scouts.count
+        self.gamma = scenario.mission.gamma_per_s
+        self.max_t = scenario.mission.max_sim_time_s
+        s = scenario.scouts
+        self.fov = s.fov_cells
+        path = coverage_path(scenario.mission.exploration_pattern, scenario.map.width_cells,
+                             scenario.map.height_cells, s.fov_cells)
+        self.chunks = split_path(path, max(self.n_scouts, 1), scenario.map.cell_size_m)
+        self.sigma_m = s.altitude_m * s.angle_noise_rad  # one looking-angle measurement, in metres
+        n_obs = max(int(s.observe_time_s * self.cfg.obs_rate_hz), 1)
+        self.obs_pos_std = self.sigma_m / math.sqrt(n_obs)
+        dt = 1.0 / self.cfg.obs_rate_hz
+        self.obs_vel_std = (self.sigma_m * math.sqrt(12.0 / (n_obs * (n_obs**2 - 1))) / dt
+                            if n_obs > 1 else self.cfg.initial_speed_std_m_s)
+        self.q_pos = scenario.estimator.q_pos_m2_s
+        self.world: FireWorld | None = None
+
+    # ------------------------------------------------------------------ episode set-up
+    def reset(self, seed: int) -> None:
+        sc = self.sc
+        self.seed = int(seed)
+        self.world = FireWorld(sc, seed=self.seed)
+        self.rng = np.random.default_rng([self.seed, 7_001])
+        self.t = 0.0
+        self._ev_n = 0
+        self.tracks: dict[int, _Track] = {}
+        self._by_spot: dict[int, int] = {}
+        self._next_track = 0
+        home = sc.scouts.home_offsets_m
+        self.scout_pos = [tuple(map(float, home[i])) if i < len(home) else (0.0, 0.0)
+                          for i in range(self.n_scouts)]
+        self.ptr = [0] * self.n_scouts
+        self.tankers = [_Tanker(sc.site.airbase_e_m, sc.site.airbase_n_m, 0.0, sc.tankers.capacity_drops)
+                        for _ in range(sc.tankers.count)]
+        self._heap: list = []
+        self._seq = 0
+        self.initial_ids = set(self.world.alive_ids())
+        i0 = {sid: self.world.initial_intensity(sid) for sid in self.initial_ids}
+        tot = sum(i0.values()) or 1.0
+        self.value = {sid: 100.0 * v / tot for sid, v in i0.items()}
+        self.found_t: dict[int, float] = {}
+        self.reward_log: list[tuple[float, float]] = []
+        self.n_decisions = 0
+        self.n_drops = 0
+        self.done = False
+        self.terminated = False
+        self.truncated = False
+        self.t_all_out = math.inf
+        self.current: int | None = None
+        for i in range(self.n_scouts):
+            self._push(0.0, _IDLE, (i, None, -1))
+        self._run()
+
+    def _push(self, t: float, kind: int, payload) -> None:
+        heapq.heappush(self._heap, (t, kind, self._seq, payload))
+        self._seq += 1
+
+    # ------------------------------------------------------------------ knowledge
+    def _track_state(self, tr: _Track, t: float) -> tuple[float, float, float]:
+        tau = max(t - tr.t_obs, 0.0)
+        std = math.sqrt(tr.pos_std0**2 + (tr.vel_std * tau) ** 2 + self.q_pos * tau)
+        return tr.e + tr.ve * tau, tr.n + tr.vn * tau, std
+
+    def known_fires(self, t: float | None = None) -> tuple[KnownFire, ...]:
+        t = self.t if t is None else t
+        out = []
+        for tid in sorted(self.tracks):
+            tr = self.tracks[tid]
+            e, n, std = self._track_state(tr, t)
+            out.append(KnownFire(tid, e, n, tr.intensity, std, tr.exploited, tr.pending > 0, tr.found_by,
+                                 math.hypot(tr.ve, tr.vn), tr.vel_std))
+        return tuple(out)
+
+    def observation_input(self, agent: int | None = None) -> ObservationInput:
+        i = self.current if agent is None else agent
+        ch = self.chunks[i]
+        return ObservationInput(
+            t_s=self.t, map=self.mapspec, fires=self.known_fires(),
+            scouts_e_n=tuple(self.scout_pos),
+            tankers=tuple(TankerInfo(tk.e, tk.n, tk.free_at, tk.loads) for tk in self.tankers),
+            agent_index=i, explore_progress=self.ptr[i] / ch.m,
+        )
+
+    def _observe(self, spot_id: int, t: float, who: int, pos_std: float, vel_std: float | None) -> None:
+        """Create or refresh the track of a live spot from one (analytic) observation."""
+        sp = self.world.spot(spot_id)
+        tid = self._by_spot.get(spot_id)
+        noise = self.rng.normal(0.0, 1.0, 4)
+        if tid is None:
+            tid = self._next_track
+            self._next_track += 1
+            self._by_spot[spot_id] = tid
+            sv = self.cfg.initial_speed_std_m_s
+            self.tracks[tid] = _Track(tid, spot_id, 0.0, 0.0, 0.0, 0.0, t, pos_std, sv, 0.0, who)
+            if spot_id not in self.found_t:
+                self.found_t[spot_id] = t
+        tr = self.tracks[tid]
+        tr.e, tr.n = sp.x_m + pos_std * noise[0], sp.y_m + pos_std * noise[1]
+        if vel_std is not None:
+            tr.ve, tr.vn, tr.vel_std = sp.vx_m_s + vel_std * noise[2], sp.vy_m_s + vel_std * noise[3], vel_std
+        tr.t_obs, tr.pos_std0, tr.intensity = t, pos_std, sp.intensity_kw_m
+
+    # ------------------------------------------------------------------ world bookkeeping
+    def _advance_world(self, t: float) -> None:
+        self.world.advance_to(t)
+        self._scan_world_events()
+
+    def _scan_world_events(self) -> None:
+        evs = self.world.events
+        frac = self.sc.fire.spotting_intensity_fraction
+        for ev in evs[self._ev_n:]:
+            if ev.kind == "ignite" and ev.detail.startswith("spotting:"):
+                parent = int(ev.detail.split(":")[1])
+                share = self.value.get(parent, 0.0) * frac / (1.0 + frac)
+                self.value[parent] = self.value.get(parent, 0.0) - share
+                self.value[ev.spot_id] = share
+            elif ev.kind == "out":
+                if ev.detail == "retardant":
+                    r = self.value.pop(ev.spot_id, 0.0)
+                    if r > 0.0:
+                        self.reward_log.append((ev.t_s, r))
+                else:
+                    self.value.pop(ev.spot_id, None)
+                if ev.spot_id in self.initial_ids and ev.spot_id not in self.found_t:
+                    self.found_t[ev.spot_id] = ev.t_s  # gone before anyone saw it: nothing left to find
+                tid = self._by_spot.pop(ev.spot_id, None)
+                if tid is not None:
+                    self.tracks.pop(tid, None)
+        self._ev_n = len(evs)
+        if self.world.all_out() and not math.isfinite(self.t_all_out):
+            self.t_all_out = self.world.t_s
+
+    # ------------------------------------------------------------------ the event loop
+    def _run(self) -> None:
+        """Process events until a scout is idle (``self.current``) or the episode ends."""
+        self.current = None
+        while self._heap:
+            t, kind, _, payload = self._heap[0]
+            if t > self.max_t:
+                break
+            heapq.heappop(self._heap)
+            self._advance_world(t)
+            self.t = t
+            if math.isfinite(self.t_all_out):
+                self._finish(terminated=True)
+                return
+            if kind == _DROP:
+                self._do_drop(*payload)
+            elif kind == _OBSERVED:
+                self._do_observed(t, *payload)
+            else:
+                i, seen, refresh = payload
+                if seen:
+                    alive = set(self.world.alive_ids())
+                    for sid in seen:
+                        if sid in alive and sid not in self._by_spot:
+                            self._observe(sid, t, i, self.sigma_m, None)
+                tr = self.tracks.get(refresh)
+                if tr is not None:  # the supervising scout sees whether the fire survived the drop
+                    self._observe(tr.spot_id, t, i, self.obs_pos_std, self.obs_vel_std)
+                self.current = i
+                return
+            if math.isfinite(self.t_all_out):
+                self._finish(terminated=True)
+                return
+        self._advance_world(self.max_t)
+        self.t = self.max_t
+        self._finish(terminated=math.isfinite(self.t_all_out))
+
+    def _finish(self, terminated: bool) -> None:
+        self.done = True
+        self.terminated = terminated
+        self.truncated = not terminated
+        self.current = None
+
+    def step(self, action: int) -> None:
+        """Start ``action`` for the current scout (0 = explore, i = exploit fire i-1), run on."""
+        if self.done or self.current is None:
+            raise RuntimeError("step() called on a finished episode")
+        i = self.current
+        self.n_decisions += 1
+        fires = sorted(self.tracks)
+        if action == 0 or not (1 <= action <= len(fires)):
+            if action != 0:
+                raise ValueError(f"action {action} is not available (valid: 0..{len(fires)})")
+            self._start_explore(i)
+        else:
+            self._start_exploit(i, fires[action - 1])
+        self._run()
+
+    # ------------------------------------------------------------------ actions
+    def _start_explore(self, i: int) -> None:
+        ch, p, v = self.chunks[i], self.ptr[i], self.team.scout_speed_m_s
+        k = min(ch.m, int(self.cfg.explore_max_s * v / self.sc.map.cell_size_m) + 2)
+        xy = ch.xy2[p : p + k]
+        d0 = math.hypot(xy[0, 0] - self.scout_pos[i][0], xy[0, 1] - self.scout_pos[i][1])
+        times = self.t + (d0 + ch.cum2[p : p + k] - ch.cum2[p]) / v
+        n_ok = max(int(np.searchsorted(times, self.t + self.cfg.explore_max_s, side="right")), 1)
+        xy, times = xy[:n_ok], times[:n_ok]
+        ids, q = self.world.positions()
+        unknown = np.array([sid not in self._by_spot for sid in ids], dtype=bool)
+        stop, seen = n_ok - 1, ()
+        if unknown.any():
+            ids, q = ids[unknown], q[unknown]
+            sc_cells, sp_cells = self._cells(xy), self._cells(q)
+            r = self.fov // 2
+            inside = (np.abs(sc_cells[:, None, 0] - sp_cells[None, :, 0]) <= r) & (
+                np.abs(sc_cells[:, None, 1] - sp_cells[None, :, 1]) <= r)
+            hit = inside & (self.rng.random(inside.shape) < self.sc.scouts.detection_probability)
+            rows = np.flatnonzero(hit.any(axis=1))
+            if len(rows):
+                stop = int(rows[0])
+                seen = tuple(int(s) for s in ids[hit[stop]])
+        self.scout_pos[i] = (float(xy[stop, 0]), float(xy[stop, 1]))
+        self.ptr[i] = (p + stop + 1) % ch.m
+        self._push(float(times[stop]), _IDLE, (i, seen, -1))
+
+    def _start_exploit(self, i: int, tid: int) -> None:
+        e, n, _ = self._track_state(self.tracks[tid], self.t)
+        travel = math.hypot(e - self.scout_pos[i][0], n - self.scout_pos[i][1]) / self.team.scout_speed_m_s
+        self.scout_pos[i] = (e, n)
+        self._push(self.t + travel + self.team.observe_time_s, _OBSERVED, (i, tid))
+
+    def _do_observed(self, t: float, i: int, tid: int) -> None:
+        tr = self.tracks.get(tid)
+        if tr is None or not self.tankers:  # out before we got there (or no tanker to call)
+            self._push(t, _IDLE, (i, None, -1))
+            return
+        self._observe(tr.spot_id, t, i, self.obs_pos_std, self.obs_vel_std)
+        self.scout_pos[i] = (tr.e, tr.n)
+        self._detect_around(i, t)
+        e, n, speed, sv = tr.e, tr.n, math.hypot(tr.ve, tr.vn), tr.vel_std
+        infos = [TankerInfo(tk.e, tk.n, tk.free_at, tk.loads) for tk in self.tankers]
+        k, t_ub = choose_tanker(infos, e, n, speed, sv, t, self.team)
+        t_drop, pe, pn, heading = self._intercept(self.tankers[k], tr, t)
+        self._reserve(k, t_drop, pe, pn)
+        tr.exploited += 1
+        tr.pending += 1
+        self._push(t_drop, _DROP, (k, tid, pe, pn, heading))
+        self._push(max(t + t_ub, t_drop), _IDLE, (i, None, tid))
+
+    def _detect_around(self, i: int, t: float) -> None:
+        """While observing, the scout also sees unknown spots inside its FOV box."""
+        ids, q = self.world.positions()
+        if not len(ids):
+            return
+        here = self._cells(np.array([self.scout_pos[i]]))[0]
+        near = np.all(np.abs(self._cells(q) - here) <= self.fov // 2, axis=1)
+        for sid in ids[near]:
+            if int(sid) not in self._by_spot:
+                self._observe(int(sid), t, i, self.obs_pos_std, self.obs_vel_std)
+
+    def _cells(self, xy: np.ndarray) -> np.ndarray:
+        """Integer ``(ix, iy)`` cells of ENU points, clipped onto the map (the FOV is counted in cells)."""
+        m = self.sc.map
+        c = np.floor(np.asarray(xy, dtype=float) / m.cell_size_m).astype(np.int64)
+        return np.clip(c, 0, [m.width_cells - 1, m.height_cells - 1])
+
+    def _intercept(self, tk: _Tanker, tr: _Track, t: float):
+        """True drop time on the predicted track: smallest root of |d + w tau| = v tau."""
+        info = TankerInfo(tk.e, tk.n, tk.free_at, tk.loads)
+        t0, se, sn = _start(info, t, self.team)
+        tau0 = t0 - tr.t_obs
+        de, dn = tr.e + tr.ve * tau0 - se, tr.n + tr.vn * tau0 - sn
+        v = self.team.tanker_speed_m_s
+        a = v * v - (tr.ve**2 + tr.vn**2)
+        b = de * tr.ve + dn * tr.vn
+        tau = (b + math.sqrt(max(b * b + a * (de * de + dn * dn), 0.0))) / a
+        pe, pn = tr.e + tr.ve * (tau0 + tau), tr.n + tr.vn * (tau0 + tau)
+        heading = math.atan2(pe - se, pn - sn) if (pe - se) ** 2 + (pn - sn) ** 2 > 1e-6 else 0.0
+        return t0 + tau, pe, pn, heading
+
+    def _reserve(self, k: int, t_drop: float, pe: float, pn: float) -> None:
+        tk, team = self.tankers[k], self.team
+        if tk.loads <= 0:
+            tk.loads = team.capacity_drops
+        tk.loads -= 1
+        tk.e, tk.n, tk.free_at = pe, pn, t_drop
+        if tk.loads <= 0:  # empty: fly home and reload straight away
+            tk.free_at += math.hypot(team.airbase_e_m - pe, team.airbase_n_m - pn) / team.tanker_speed_m_s
+            tk.free_at += team.reload_time_s
+            tk.e, tk.n, tk.loads = team.airbase_e_m, team.airbase_n_m, team.capacity_drops
+
+    def _do_drop(self, k: int, tid: int, pe: float, pn: float, heading: float) -> None:
+        tc = self.sc.tankers
+        self.world.apply_drop(DropFootprint(pe, pn, heading, tc.drop_length_m, tc.drop_width_m))
+        self.n_drops += 1
+        tr = self.tracks.get(tid)
+        if tr is not None:
+            tr.pending = max(tr.pending - 1, 0)
+        self._scan_world_events()
+
+    # ------------------------------------------------------------------ results
+    def metrics(self) -> EpisodeMetrics:
+        g = self.gamma
+        disc = sum(r * g**t for t, r in self.reward_log)
+        tot = sum(r for _, r in self.reward_log)
+        found_all = len(self.found_t.keys() & self.initial_ids) == len(self.initial_ids)
+        t_find = max((self.found_t[s] for s in self.initial_ids), default=0.0) if found_all else self.max_t
+        ext = math.isfinite(self.t_all_out)
+        return EpisodeMetrics(disc, tot, t_find, self.t_all_out if ext else self.max_t, found_all, ext,
+                              self.n_decisions, self.n_drops, float(self.t))

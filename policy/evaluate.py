@@ -1,0 +1,321 @@
+"""Evaluate policies (paper Sec. VI-B, Fig. 8, Fig. 9, Tables II-III).
+
+    python -m policy.evaluate --scenario paper --trials 100 \
+        --policies sartsa,myopic,coop,egreedy:0,egreedy:0.2,egreedy:0.4,egreedy:0.6,egreedy:0.8,egreedy:1 \
+        --seed 1 --report docs/results --json docs/results/evaluation.json
+    python -m policy.evaluate --scenario paper --sweep fov --trials 20 --sweep-episodes 300 --report DIR
+
+Trial ``k`` runs every policy on the same world seed ``EVAL_SEED_BASE + 1000 * seed + k``
+(terrain = world seed mod n_terrains, so 100 trials visit each of the 10 terrains 10 times);
+training seeds never overlap with these. Metrics per trial: discounted cumulative reward (of
+100), time to find all initial firespots, time to extinguish every spot (both censored at the
+episode limit when not reached; the report counts censored trials).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from sitl.scenario import ScenarioError, load_scenario
+
+from .api import PolicyError, load_policy
+from .core import FirefightCore
+from .rollout import run_policy_episode
+from .stats import compare_groups
+
+__all__ = ["EVAL_SEED_BASE", "METRICS", "evaluate", "write_report", "run_sweep", "main", "SWEEPS"]
+
+EVAL_SEED_BASE = 20_000_000
+METRICS = (("discounted_reward", "discounted reward (of 100)", "higher"),
+           ("t_find_all_s", "time to find all fires [s]", "lower"),
+           ("t_extinguish_all_s", "time to extinguish all [s]", "lower"))
+SWEEPS = {
+    "scalability": [  # (label, overrides): agents = scouts + tankers
+        (f"{na} agents, {nf} fires", {"scouts.count": ns, "tankers.count": nt, "fire.n_initial": nf})
+        for na, ns, nt in ((5, 3, 2), (8, 5, 3), (11, 7, 4)) for nf in (10, 30, 50)
+    ],
+    "fov": [(f"FOV {f}x{f}", {"scouts.fov_cells": f}) for f in (1, 3, 5)],
+    "exploration": [(p, {"mission.exploration_pattern": p}) for p in ("horizontal", "diagonal", "spiral")],
+}
+
+
+def _progress(quiet: bool):
+    if quiet:
+        return None
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
+
+
+def evaluate(scenario, specs: list[str], trials: int, seed: int, quiet: bool = False) -> dict:
+    """Run every policy on the same ``trials`` worlds; per-policy per-trial values and timings."""
+    policies = [load_policy(s, scenario) for s in specs]  # fail fast, before any episode runs
+    core = FirefightCore(scenario)
+    seeds = [EVAL_SEED_BASE + 1000 * seed + k for k in range(trials)]
+    out = {"scenario": scenario.name, "trials": trials, "seed": seed, "world_seeds": seeds, "policies": {}}
+    prog = _progress(quiet)
+    if prog:
+        prog.start()
+    try:
+        for spec, pol in zip(specs, policies):
+            task = prog.add_task(f"{spec:>14}", total=trials) if prog else None
+            vals = {m: [] for m, _, _ in METRICS}
+            cens_find = cens_ext = 0
+            t_pred = t_wall = 0.0
+            for k, ws in enumerate(seeds):
+                rng = np.random.default_rng([seed, k, 99])
+                t0 = time.perf_counter()
+                m, tp = run_policy_episode(core, ws, pol, rng)
+                t_wall += time.perf_counter() - t0
+                t_pred += tp
+                for key, _, _ in METRICS:
+                    vals[key].append(float(getattr(m, key)))
+                cens_find += not m.found_all
+                cens_ext += not m.extinguished_all
+                if prog:
+                    prog.update(task, advance=1)
+            out["policies"][spec] = {
+                "per_trial": vals,
+                "mean": {k: float(np.mean(v)) for k, v in vals.items()},
+                "std": {k: float(np.std(v, ddof=1)) if len(v) > 1 else 0.0 for k, v in vals.items()},
+                "se": {k: float(np.std(v, ddof=1) / math.sqrt(len(v))) if len(v) > 1 else 0.0 for k, v in vals.items()},
+                "censored": {"t_find_all_s": cens_find, "t_extinguish_all_s": cens_ext},
+                "prediction_s_per_episode": t_pred / trials,
+                "episode_wall_s": t_wall / trials,
+            }
+    finally:
+        if prog:
+            prog.stop()
+    return out
+
+
+def _fmt_p(p: float) -> str:
+    if p is None or (isinstance(p, float) and math.isnan(p)):
+        return "n/a"
+    return "< 1e-6" if p < 1e-6 else f"{p:.2g}"
+
+
+def best_egreedy(res: dict) -> str | None:
+    eg = [s for s in res["policies"] if s.startswith("egreedy:")]
+    return max(eg, key=lambda s: res["policies"][s]["mean"]["discounted_reward"]) if eg else None
+
+
+def verdict(res: dict, reference: str, opponents: list[str], alpha: float = 1e-3) -> list[dict]:
+    """Does ``reference`` beat each opponent on each metric (right direction, Tukey AND Holm-MWU p < alpha)?"""
+    rows = []
+    for key, _, better in METRICS:
+        st = res["stats"][key]
+        for opp in opponents:
+            d = res["policies"][reference]["mean"][key] - res["policies"][opp]["mean"][key]
+            right = d > 0 if better == "higher" else d < 0
+            pt = st["tukey"].get(opp, {}).get("p", float("nan"))
+            pm = st["mannwhitney_holm"].get(opp, {}).get("p_holm", float("nan"))
+            rows.append({"metric": key, "opponent": opp, "diff": d, "right_direction": bool(right), "p_tukey": pt,
+                         "p_mwu_holm": pm, "beats": bool(right and pt < alpha and pm < alpha)})
+    return rows
+
+
+def add_stats(res: dict, reference: str) -> None:
+    groups = res["policies"]
+    res["stats"] = {key: compare_groups({s: g["per_trial"][key] for s, g in groups.items()}, reference)
+                    for key, _, _ in METRICS}
+
+
+def bar_plot(res: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(res["policies"])
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4))
+    for ax, (key, label, better) in zip(axes, METRICS):
+        mu = [res["policies"][n]["mean"][key] for n in names]
+        sd = [res["policies"][n]["std"][key] for n in names]
+        colors = ["C3" if n == "sartsa" else ("C1" if n in ("myopic", "coop") else "C0") for n in names]
+        ax.bar(range(len(names)), mu, yerr=sd, color=colors, capsize=3)
+        ax.set_xticks(range(len(names)), names, rotation=45, ha="right", fontsize=8)
+        ax.set_title(f"{label} ({better} is better)", fontsize=9)
+    fig.suptitle(f"{res['scenario']}: mean +- std over {res['trials']} trials (cf. paper Fig. 8)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def write_report(res: dict, out_dir: Path, reference: str = "sartsa", command: str = "") -> Path:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    bar_plot(res, out_dir / "evaluation_bars.png")
+    L = [f"# Policy evaluation: {res['scenario']}, {res['trials']} trials (seed {res['seed']})", ""]
+    if command:
+        L += ["Regenerate with:", "", "```", command, "```", ""]
+    L += ["Every policy runs on the same world seeds (paired trials). Mean +- std (SE) per metric; "
+          "times are censored at the episode limit when not reached (counts in the last columns).", "",
+          "| policy | discounted reward | SE | time to find all [s] | SE | time to extinguish all [s] | SE "
+          "| not all found | not all out | prediction [s/ep] | episode wall [s/ep] |",
+          "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for n, g in res["policies"].items():
+        m, s, se, c = g["mean"], g["std"], g["se"], g["censored"]
+        L.append(f"| {n} | {m['discounted_reward']:.2f} +- {s['discounted_reward']:.2f} "
+                 f"| {se['discounted_reward']:.2f} "
+                 f"| {m['t_find_all_s']:.0f} +- {s['t_find_all_s']:.0f} | {se['t_find_all_s']:.0f} "
+                 f"| {m['t_extinguish_all_s']:.0f} +- {s['t_extinguish_all_s']:.0f} | {se['t_extinguish_all_s']:.0f} "
+                 f"| {c['t_find_all_s']} | {c['t_extinguish_all_s']} | {g['prediction_s_per_episode']:.4f} "
+                 f"| {g['episode_wall_s']:.3f} |")
+    L += ["", "![bars](evaluation_bars.png)", ""]
+    if reference in res["policies"] and "stats" in res:
+        L += _stats_section(res, reference)
+    path = out_dir / "EVALUATION.md"
+    path.write_text("\n".join(L) + "\n")
+    return path
+
+
+def _stats_section(res: dict, reference: str) -> list[str]:
+    L = ["## Statistics", "",
+         "Omnibus over all policies; post-hoc = the reference policy against each other one "
+         "(Tukey HSD; Mann-Whitney U with Holm correction as the Kruskal-Wallis post-hoc).", ""]
+    for key, label, _ in METRICS:
+        st = res["stats"][key]
+        sw = ", ".join(f"{n} {_fmt_p(v['p'])}" for n, v in st["shapiro"].items())
+        L += [f"### {label}", "",
+              f"- Shapiro-Wilk p per group: {sw}",
+              f"- Levene: p = {_fmt_p(st['levene']['p'])}",
+              f"- one-way ANOVA: F = {st['anova']['F']:.2f}, p = {_fmt_p(st['anova']['p'])}",
+              f"- Kruskal-Wallis: H = {st['kruskal']['H']:.2f}, p = {_fmt_p(st['kruskal']['p'])}", "",
+              f"| {reference} vs | mean difference | Tukey p | Mann-Whitney p (Holm) |", "|---|---|---|---|"]
+        for n, v in st["tukey"].items():
+            mw = st["mannwhitney_holm"].get(n, {})
+            L.append(f"| {n} | {v['diff']:+.2f} | {_fmt_p(v['p'])} | {_fmt_p(mw.get('p_holm'))} |")
+        L.append("")
+    beg = best_egreedy(res)
+    opps = [o for o in (beg, "myopic", "coop") if o and o in res["policies"] and o != reference]
+    rows = verdict(res, reference, opps)
+    L += ["## Claim check (paper: MA-SARTSA beats the best epsilon-greedy and myopic on all three metrics, "
+          "p < 0.001)", "", f"Best epsilon-greedy by mean discounted reward: **{beg}**.", "",
+          "| metric | opponent | difference | right direction | Tukey p | MWU-Holm p | beats (p < 0.001) |",
+          "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        L.append(f"| {r['metric']} | {r['opponent']} | {r['diff']:+.2f} | {'yes' if r['right_direction'] else 'no'} "
+                 f"| {_fmt_p(r['p_tukey'])} | {_fmt_p(r['p_mwu_holm'])} | {'**yes**' if r['beats'] else 'no'} |")
+    paper_opps = [o for o in (beg, "myopic") if o]
+    ok = all(r["beats"] for r in rows if r["opponent"] in paper_opps)
+    L += ["", f"**Verdict: the paper's claim is {'REPRODUCED' if ok else 'NOT reproduced'}** "
+          f"against {', '.join(paper_opps)} on this scenario.", ""]
+    res["verdict"] = {"rows": rows, "claim_reproduced": ok}
+    return L
+
+
+# ---------------------------------------------------------------------------------------- sweeps
+def run_sweep(base_scenario, name: str, trials: int, seed: int, episodes: int, out_dir: Path, quiet: bool) -> dict:
+    """Train a fresh MA-SARTSA per configuration, then evaluate it; times per episode (Fig. 9, Tab. II/III)."""
+    from .sartsa import TrainConfig
+    from .train import train
+
+    if name not in SWEEPS:
+        raise ValueError(f"unknown sweep {name!r}; choose from {', '.join(SWEEPS)}")
+    rows = []
+    for label, ov in SWEEPS[name]:
+        sc = base_scenario.replace(**ov)
+        run_dir = out_dir / f"sweep_{name}" / label.replace(" ", "_").replace(",", "")
+        cfg = TrainConfig(episodes=episodes, seed=seed, eval_every=0)
+        if not quiet:
+            print(f"[{name}] {label}: training {episodes} episodes", flush=True)
+        summary = train(sc, cfg, run_dir, quiet=quiet, checkpoint_every=max(episodes, 1))
+        res = evaluate(sc, [str(run_dir / "checkpoint.pt"), "myopic"], trials, seed, quiet=quiet)
+        sp, my = res["policies"][str(run_dir / "checkpoint.pt")], res["policies"]["myopic"]
+        rows.append({"config": label, "overrides": ov, "reward_mean": sp["mean"]["discounted_reward"],
+                     "reward_std": sp["std"]["discounted_reward"],
+                     "myopic_reward_mean": my["mean"]["discounted_reward"],
+                     "train_s_per_episode": summary["train_s_per_episode"],
+                     "prediction_s_per_episode": sp["prediction_s_per_episode"],
+                     "t_extinguish_mean_s": sp["mean"]["t_extinguish_all_s"]})
+    return {"sweep": name, "trials": trials, "episodes": episodes, "seed": seed, "rows": rows}
+
+
+def write_sweep_report(sw: dict, out_dir: Path, command: str) -> Path:
+    name = sw["sweep"]
+    L = [f"# Sweep: {name} ({sw['episodes']} training episodes and {sw['trials']} evaluation trials per row)", "",
+         "Regenerate with:", "", "```", command, "```", "",
+         "Each row trains a fresh MA-SARTSA for the configuration (fewer episodes than the shipped "
+         "policy when the row says so) and evaluates it greedily; myopic on the same worlds for scale.", "",
+         "| configuration | MA-SARTSA reward (mean +- std) | myopic reward | time to extinguish [s] "
+         "| training [s/ep] | prediction [s/ep] |", "|---|---|---|---|---|---|"]
+    for r in sw["rows"]:
+        L.append(f"| {r['config']} | {r['reward_mean']:.2f} +- {r['reward_std']:.2f} | {r['myopic_reward_mean']:.2f} "
+                 f"| {r['t_extinguish_mean_s']:.0f} | {r['train_s_per_episode']:.3f} "
+                 f"| {r['prediction_s_per_episode']:.4f} |")
+    ref = {"fov": "paper Table II: 69.97 +- 6.12 / 70.38 +- 5.37 / 70.06 +- 7.07; training ~1.8 s/ep, prediction "
+                  "0.19-0.36 s/ep",
+           "exploration": "paper Table III: 69.97 +- 6.12 / 61.46 +- 7.34 / 68.21 +- 7.95; training ~1.8-1.9 s/ep",
+           "scalability": "paper Fig. 9 (bar chart, values not tabulated)"}[name]
+    L += ["", f"Published reference: {ref}.", ""]
+    path = out_dir / f"SWEEP_{name.upper()}.md"
+    path.write_text("\n".join(L) + "\n")
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m policy.evaluate", description="Evaluate high-level policies.")
+    ap.add_argument("--scenario", default="paper")
+    ap.add_argument("--trials", type=int, default=100)
+    ap.add_argument("--policies", default="sartsa,myopic,coop,egreedy:0,egreedy:0.2,egreedy:0.4,egreedy:0.6,"
+                                          "egreedy:0.8,egreedy:1")
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--report", type=Path, required=True, help="directory for the markdown report and plots")
+    ap.add_argument("--json", type=Path, default=None, help="write means, stds and per-trial values here")
+    ap.add_argument("--sweep", choices=sorted(SWEEPS), default=None)
+    ap.add_argument("--sweep-episodes", type=int, default=300, help="training episodes per sweep configuration")
+    ap.add_argument("--quiet", action="store_true")
+    args = ap.parse_args(argv)
+    cmd = "python -m policy.evaluate " + " ".join(sys.argv[1:] if argv is None else argv)
+    if args.trials < 2:
+        print("error: --trials must be at least 2 (the statistics need it)", file=sys.stderr)
+        return 2
+    try:
+        sc = load_scenario(args.scenario)
+        if args.sweep:
+            sw = run_sweep(sc, args.sweep, args.trials, args.seed, args.sweep_episodes, args.report, args.quiet)
+            path = write_sweep_report(sw, args.report, cmd)
+            data = sw
+        else:
+            specs = [s.strip() for s in args.policies.split(",") if s.strip()]
+            res = evaluate(sc, specs, args.trials, args.seed, args.quiet)
+            ref = "sartsa" if "sartsa" in specs else specs[0]
+            add_stats(res, ref)
+            path = write_report(res, args.report, ref, cmd)
+            data = res
+        if args.json:
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            args.json.write_text(json.dumps(_finite(data), indent=1, allow_nan=False, default=_json_default))
+    except (ScenarioError, PolicyError, ValueError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"report: {path}")
+    return 0
+
+
+def _finite(o):
+    """NaN/inf -> None, so the JSON is strictly valid."""
+    if isinstance(o, dict):
+        return {k: _finite(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_finite(v) for v in o]
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    return o
+
+
+def _json_default(o):
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    raise TypeError(type(o).__name__)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

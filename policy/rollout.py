@@ -1,0 +1,69 @@
+"""Run episodes of the core environment: with any Policy (evaluation) or with the learner (training).
+
+For training, each scout's timeline is turned into Eq. 8 transitions with its reward buffer
+``B_i`` (see `policy.sartsa`): a team reward logged at ``t_k`` is added to every scout's open
+transition that started at ``t_i < t_k``, discounted by ``gamma^(t_k - t_i)``.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .core import EpisodeMetrics, FirefightCore
+from .sartsa import REWARD_SCALE, Features, featurize
+
+__all__ = ["run_policy_episode", "run_learning_episode"]
+
+
+def run_policy_episode(core: FirefightCore, seed: int, policy,
+                       rng: np.random.Generator) -> tuple[EpisodeMetrics, float]:
+    """One episode with ``policy``; returns the metrics and the seconds spent inside ``policy.act``."""
+    core.reset(seed)
+    t_pol = 0.0
+    while not core.done:
+        inp = core.observation_input()
+        t0 = time.perf_counter()
+        a = policy.act(inp, rng)
+        t_pol += time.perf_counter() - t0
+        core.step(a)
+    return core.metrics(), t_pol
+
+
+def run_learning_episode(core: FirefightCore, seed: int, learner, eps: float, rng: np.random.Generator,
+                         store=None) -> EpisodeMetrics:
+    """One epsilon-greedy episode; every completed per-scout transition goes to ``store(item)``."""
+    core.reset(seed)
+    gamma = core.gamma
+    pending: list = [None] * core.n_scouts  # [features, action, t_i, B]
+    n_log = 0
+
+    def credit():
+        nonlocal n_log
+        for t_k, r in core.reward_log[n_log:]:
+            for p in pending:
+                if p is not None and t_k > p[2]:
+                    p[3] += gamma ** (t_k - p[2]) * r * REWARD_SCALE
+        n_log = len(core.reward_log)
+
+    while not core.done:
+        i = core.current
+        credit()
+        feats: Features = featurize(core.observation_input(), core.team)
+        n_opt = len(feats.cells)
+        if rng.random() < eps:
+            a = int(rng.integers(0, n_opt))
+        else:
+            a = int(np.argmax(learner.q_all(feats)))
+        if pending[i] is not None and store is not None:
+            f_i, a_i, t_i, b_i = pending[i]
+            store((f_i, a_i, b_i, core.t - t_i, feats, a, False))
+        pending[i] = [feats, a, core.t, 0.0]
+        core.step(a)
+    credit()
+    if store is not None:
+        for p in pending:
+            if p is not None:
+                store((p[0], p[1], p[3], core.t - p[2], p[0], p[1], True))
+    return core.metrics()

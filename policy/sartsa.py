@@ -1,0 +1,179 @@
+"""MA-SARTSA (paper Sec. IV-E, Alg. 1): SARSA over per-agent timelines of a discrete-event MA-POSMDP.
+
+Each scout keeps its own timeline. When scout i decides at ``t_j`` after its previous decision
+at ``t_i``, the transition ``<o_i, a_i, dt = t_j - t_i, B_i, o_j, a_j>`` (Eq. 8) is stored, where
+the reward buffer ``B_i`` holds every team reward that arrived in ``(t_i, t_j]``, each discounted
+to ``t_i``: ``B_i = sum_k gamma^(t_k - t_i) r_k`` (Alg. 1 line 5; Eq. 9 with its typo fixed).
+The SARSA target is ``B_i + gamma^(t_j - t_i) Q*(o_j, a_j)`` with the target network Q*; the last
+transition of an episode has no bootstrap. Rewards are divided by 100 inside the learner so that
+Q is of order one.
+
+Deviations (docs/POLICY.md): replay over stored SARSA tuples as in Alg. 1 (so the bootstrap action
+a_j is the behaviour action, as in SARSA); sparse ("lazy") Adam on the two embedding tables, which
+updates only rows that appear in a batch; behaviour epsilon decays linearly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from .durations import TeamModel
+from .encoding import (
+    K_MAPS,
+    N_ACTION_FEATURES,
+    N_GLOBAL,
+    ObservationInput,
+    action_cells,
+    action_features,
+    encode_observation,
+    fire_arrays,
+    global_features,
+)
+from .qnet import FactoredQNet, NumpyQ
+
+__all__ = ["TrainConfig", "Features", "featurize", "ReplayBuffer", "Learner", "REWARD_SCALE"]
+
+REWARD_SCALE = 0.01
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    episodes: int = 6000
+    seed: int = 0
+    lr: float = 1e-3
+    gamma_unit: float = 0.999  # per paper time unit; gamma_per_s comes from the scenario
+    batch_size: int = 64
+    updates_per_episode: int = 24
+    replay_capacity: int = 40_000
+    warmup_transitions: int = 1_000
+    target_update_interval: int = 500
+    eps_start: float = 1.0
+    eps_end: float = 0.05
+    eps_decay_fraction: float = 0.6  # epsilon reaches eps_end after this share of the episodes
+    hidden1: int = 128
+    hidden2: int = 32
+    eval_every: int = 0  # 0: no greedy evaluation episodes during training
+
+    def epsilon(self, episode: int) -> float:
+        n = max(self.episodes * self.eps_decay_fraction, 1.0)
+        f = min(episode / n, 1.0)
+        return self.eps_start + f * (self.eps_end - self.eps_start)
+
+
+@dataclass(frozen=True)
+class Features:
+    """One decision's network input: sparse maps, global vector, and every candidate's action part."""
+
+    obs_index: np.ndarray
+    obs_value: np.ndarray
+    g: np.ndarray
+    cells: np.ndarray  # (l + 1,)
+    f: np.ndarray  # (l + 1, N_ACTION_FEATURES)
+
+
+def featurize(inp: ObservationInput, team: TeamModel) -> Features:
+    fa = fire_arrays(inp)
+    so = encode_observation(inp, fa)
+    return Features(so.index, so.value, global_features(inp, team, fa), action_cells(inp, fa),
+                    action_features(inp, team, fa))
+
+
+def make_net(n_cells: int, cfg: TrainConfig) -> FactoredQNet:
+    return FactoredQNet(n_cells, K_MAPS, N_GLOBAL, N_ACTION_FEATURES, cfg.hidden1, cfg.hidden2)
+
+
+class ReplayBuffer:
+    """Ring buffer of ``(features_i, a_i, B_i, dt_i, features_j, a_j, done)``."""
+
+    def __init__(self, capacity: int, seed: int):
+        self.capacity = capacity
+        self.data: list = []
+        self.pos = 0
+        self.rng = np.random.default_rng([seed, 31])
+
+    def __len__(self) -> int:
+        return len(self.data)
+
+    def add(self, item) -> None:
+        if len(self.data) < self.capacity:
+            self.data.append(item)
+        else:
+            self.data[self.pos] = item
+        self.pos = (self.pos + 1) % self.capacity
+
+    def sample(self, n: int) -> list:
+        return [self.data[k] for k in self.rng.integers(0, len(self.data), n)]
+
+
+def _batch(pairs: list[tuple[Features, int]]):
+    """Stack (features, action) pairs into the tensors of ``FactoredQNet.forward``."""
+    idx = [p.obs_index for p, _ in pairs]
+    lens = np.fromiter((len(i) for i in idx), dtype=np.int64, count=len(idx))
+    offs = np.concatenate([[0], np.cumsum(lens)[:-1]])
+    return (
+        torch.from_numpy(np.concatenate(idx)),
+        torch.from_numpy(offs),
+        torch.from_numpy(np.concatenate([p.obs_value for p, _ in pairs])),
+        torch.from_numpy(np.stack([p.g for p, _ in pairs])),
+        torch.from_numpy(np.array([p.cells[a] for p, a in pairs], dtype=np.int64)),
+        torch.from_numpy(np.stack([p.f[a] for p, a in pairs])),
+    )
+
+
+class Learner:
+    """Q network, target network, optimisers and the Eq. 9 update."""
+
+    def __init__(self, n_cells: int, gamma_per_s: float, cfg: TrainConfig):
+        torch.manual_seed(cfg.seed)
+        self.cfg = cfg
+        self.gamma = gamma_per_s
+        self.net = make_net(n_cells, cfg)
+        self.target = make_net(n_cells, cfg)
+        self.target.load_state_dict(self.net.state_dict())
+        sparse = [self.net.obs.weight, self.net.act.weight]
+        dense = [p for p in self.net.parameters() if all(p is not s for s in sparse)]
+        self.opt_sparse = torch.optim.SparseAdam(sparse, lr=cfg.lr)
+        self.opt_dense = torch.optim.Adam(dense, lr=cfg.lr)
+        self.steps = 0
+        self._np: NumpyQ | None = None
+
+    def q_all(self, feats: Features) -> np.ndarray:
+        if self._np is None:
+            self._np = NumpyQ(self.net)
+        return self._np.q_all(feats.obs_index, feats.obs_value, feats.g, feats.cells, feats.f)
+
+    def loss_on(self, batch: list) -> torch.Tensor:
+        x_i = _batch([(b[0], b[1]) for b in batch])
+        x_j = _batch([(b[4], b[5]) for b in batch])
+        b_i = torch.tensor([b[2] for b in batch], dtype=torch.float32)
+        disc = torch.tensor([0.0 if b[6] else self.gamma ** b[3] for b in batch], dtype=torch.float32)
+        with torch.no_grad():
+            y = b_i + disc * self.target(*x_j)
+        return torch.mean((self.net(*x_i) - y) ** 2)
+
+    def update(self, batch: list) -> float:
+        loss = self.loss_on(batch)
+        self.opt_sparse.zero_grad()
+        self.opt_dense.zero_grad()
+        loss.backward()
+        self.opt_sparse.step()
+        self.opt_dense.step()
+        self.steps += 1
+        self._np = None
+        if self.steps % self.cfg.target_update_interval == 0:
+            self.target.load_state_dict(self.net.state_dict())
+        return float(loss.detach())
+
+
+def config_from_dict(d: dict) -> TrainConfig:
+    names = {f.name for f in dataclasses.fields(TrainConfig)}
+    return TrainConfig(**{k: v for k, v in d.items() if k in names})
+
+
+def discount(gamma: float, dt: float) -> float:
+    return math.pow(gamma, dt)

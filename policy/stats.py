@@ -1,0 +1,69 @@
+"""Statistics of the policy comparison (paper Sec. VI-B), on scipy.stats.
+
+Omnibus tests over all groups: Shapiro-Wilk per group (normality), Levene (equal variances),
+one-way ANOVA and Kruskal-Wallis. Post-hoc, the learned policy against each other group:
+Tukey HSD (``scipy.stats.tukey_hsd`` over all groups) and, as the non-parametric post-hoc of
+Kruskal-Wallis, pairwise two-sided Mann-Whitney U tests with Holm's step-down correction over
+the comparisons made (the paper does not name its post-hoc; Holm-corrected Mann-Whitney is the
+usual choice and needs no normality).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import stats
+
+__all__ = ["holm", "compare_groups"]
+
+
+def holm(pvalues: list[float]) -> list[float]:
+    """Holm-Bonferroni adjusted p-values (same order as the input)."""
+    p = np.asarray(pvalues, dtype=float)
+    m = len(p)
+    order = np.argsort(p)
+    adj = np.empty(m)
+    running = 0.0
+    for rank, k in enumerate(order):
+        running = max(running, min((m - rank) * p[k], 1.0))
+        adj[k] = running
+    return adj.tolist()
+
+
+def _safe(fn, *args):
+    try:
+        r = fn(*args)
+        return float(r.statistic), float(r.pvalue)
+    except ValueError:  # e.g. all values identical
+        return float("nan"), float("nan")
+
+
+def compare_groups(groups: dict[str, list[float]], reference: str) -> dict:
+    """All tests for one metric; ``reference`` is the group compared against each other one."""
+    names = list(groups)
+    data = [np.asarray(groups[n], dtype=float) for n in names]
+    out = {"shapiro": {}, "levene": None, "anova": None, "kruskal": None, "tukey": {}, "mannwhitney_holm": {}}
+    for n, d in zip(names, data):
+        w, p = _safe(stats.shapiro, d) if np.ptp(d) > 0 else (float("nan"), float("nan"))
+        out["shapiro"][n] = {"W": w, "p": p}
+    out["levene"] = dict(zip(("stat", "p"), _safe(stats.levene, *data)))
+    out["anova"] = dict(zip(("F", "p"), _safe(stats.f_oneway, *data)))
+    out["kruskal"] = dict(zip(("H", "p"), _safe(stats.kruskal, *data)))
+    ref = names.index(reference)
+    try:
+        tk = stats.tukey_hsd(*data)
+        for j, n in enumerate(names):
+            if j != ref:
+                out["tukey"][n] = {"diff": float(data[ref].mean() - data[j].mean()), "p": float(tk.pvalue[ref, j])}
+    except ValueError:
+        pass
+    others = [n for n in names if n != reference]
+    raw = []
+    for n in others:
+        try:
+            raw.append(float(stats.mannwhitneyu(data[ref], groups[n], alternative="two-sided").pvalue))
+        except ValueError:
+            raw.append(float("nan"))
+    adj = holm([1.0 if np.isnan(p) else p for p in raw])
+    for n, p, pa in zip(others, raw, adj):
+        out["mannwhitney_holm"][n] = {"p_raw": p, "p_holm": pa}
+    return out

@@ -1,0 +1,112 @@
+"""Policy API for the ground station, CLI error handling, statistics and the evaluation report."""
+
+import json
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from policy import PolicyError, load_policy
+from policy.api import DEFAULT_CHECKPOINT
+from policy.baselines import CoopGreedy, EpsilonGreedy, Myopic
+from policy.core import FirefightCore
+from policy.evaluate import add_stats, evaluate, run_sweep, write_report
+from policy.evaluate import main as evaluate_main
+from policy.stats import compare_groups, holm
+from policy.train import main as train_main
+from sitl.scenario import load_scenario
+
+
+def test_specs_build_the_named_policies():
+    sc = load_scenario("test")
+    assert isinstance(load_policy("myopic", sc), Myopic)
+    assert isinstance(load_policy("coop", sc), CoopGreedy)
+    assert load_policy("egreedy:0.8", sc).eps == 0.8
+    for bad in ("egreedy:x", "egreedy:1.5", "nonsense"):
+        with pytest.raises(PolicyError):
+            load_policy(bad, sc)
+
+
+def test_missing_and_corrupt_checkpoints_raise_policy_error_naming_the_path(tmp_path):
+    sc = load_scenario("test")
+    missing = tmp_path / "nope.pt"
+    with pytest.raises(PolicyError, match="nope.pt"):
+        load_policy(str(missing), sc)
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"\x80\x04 this is not a checkpoint")
+    with pytest.raises(PolicyError, match="bad.pt"):
+        load_policy(str(bad), sc)
+
+
+def test_shipped_checkpoint_is_small_and_drives_the_paper_scenario():
+    assert DEFAULT_CHECKPOINT.is_file() and DEFAULT_CHECKPOINT.stat().st_size <= 20 * 2**20
+    sc = load_scenario("paper")
+    pol = load_policy("sartsa", sc)
+    assert pol.meta["scenario_name"] == "paper" and pol.meta["episodes_done"] >= 1
+    core = FirefightCore(sc)
+    core.reset(123)
+    for _ in range(30):
+        a = pol.act(core.observation_input(), np.random.default_rng(0))
+        assert 0 <= a <= len(core.tracks)
+        core.step(a)
+    with pytest.raises(PolicyError, match="cells"):
+        load_policy("sartsa", load_scenario("test"))
+
+
+def test_clis_report_bad_input_without_a_traceback(tmp_path, capsys):
+    rc = evaluate_main(["--scenario", "test", "--trials", "3", "--policies", str(tmp_path / "x.pt"),
+                        "--report", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert rc == 2 and "x.pt" in err and "Traceback" not in err
+    rc = train_main(["--scenario", "no_such_scenario", "--episodes", "2", "--out", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert rc == 2 and "no_such_scenario" in err and "Traceback" not in err
+
+
+def test_holm_matches_the_textbook_step_down():
+    p = [0.01, 0.04, 0.03, 0.005]
+    # sorted: 0.005*4 = 0.02, 0.01*3 = 0.03, 0.03*2 = 0.06, 0.04*1 = 0.04 -> monotone 0.06
+    assert holm(p) == pytest.approx([0.03, 0.06, 0.06, 0.02])
+
+
+def test_compare_groups_finds_a_real_shift_and_not_a_null_one():
+    rng = np.random.default_rng(0)
+    a, b, c = rng.normal(10, 1, 60), rng.normal(9, 1, 60), rng.normal(10, 1, 60)
+    st = compare_groups({"a": list(a), "b": list(b), "c": list(c)}, "a")
+    assert st["tukey"]["b"]["p"] < 1e-3 and st["tukey"]["c"]["p"] > 0.01
+    assert st["anova"]["p"] == pytest.approx(stats.f_oneway(a, b, c).pvalue)
+    assert st["mannwhitney_holm"]["b"]["p_holm"] < 1e-3
+
+
+def test_evaluation_report_and_json_on_a_small_run(tmp_path):
+    sc = load_scenario("test")
+    res = evaluate(sc, ["coop", "myopic", "egreedy:0.5"], 4, seed=2, quiet=True)
+    add_stats(res, "coop")
+    path = write_report(res, tmp_path, "coop", "cmd")
+    text = path.read_text()
+    assert "Tukey" in text and "Kruskal" in text and "Verdict" in text and (tmp_path / "evaluation_bars.png").is_file()
+    g = res["policies"]["myopic"]
+    assert len(g["per_trial"]["discounted_reward"]) == 4
+    assert g["mean"]["discounted_reward"] == pytest.approx(np.mean(g["per_trial"]["discounted_reward"]))
+    rc = evaluate_main(["--scenario", "test", "--trials", "3", "--policies", "coop,myopic", "--seed", "1",
+                        "--report", str(tmp_path / "r"), "--json", str(tmp_path / "r.json"), "--quiet"])
+    assert rc == 0
+    data = json.loads((tmp_path / "r.json").read_text())
+    assert set(data["policies"]) == {"coop", "myopic"} and data["trials"] == 3
+
+
+def test_sweep_code_path_runs(tmp_path):
+    sw = run_sweep(load_scenario("test"), "fov", trials=2, seed=0, episodes=2, out_dir=tmp_path, quiet=True)
+    assert [r["config"] for r in sw["rows"]] == ["FOV 1x1", "FOV 3x3", "FOV 5x5"]
+    assert all(r["train_s_per_episode"] > 0 and r["prediction_s_per_episode"] >= 0 for r in sw["rows"])
+
+
+def test_epsilon_greedy_frequencies():
+    from policy.encoding import KnownFire, MapSpec, ObservationInput
+
+    fires = tuple(KnownFire(i, 10.0 * i, 5.0, 500.0, 1.0, 0, False) for i in range(4))
+    inp = ObservationInput(0.0, MapSpec(10, 10, 10.0), fires, ((0.0, 0.0),), (), 0)
+    rng = np.random.default_rng(0)
+    acts = np.array([EpsilonGreedy(0.6).act(inp, rng) for _ in range(4000)])
+    assert abs((acts > 0).mean() - 0.6) < 0.03
+    assert np.all(np.abs(np.bincount(acts[acts > 0], minlength=5)[1:] / (acts > 0).sum() - 0.25) < 0.03)

@@ -1,0 +1,57 @@
+"""T_UB of the duration model bounds the true intercept time (checked by brute-force pursuit)."""
+
+import math
+
+import numpy as np
+
+from policy.durations import TeamModel, service_time_bound, service_time_bounds
+from policy.encoding import TankerInfo
+from sitl.scenario import load_scenario
+
+TEAM = TeamModel.from_scenario(load_scenario("paper"))
+
+
+def _first_catch(d0, w, v, dt=0.01, t_max=400.0):
+    """Smallest t on a grid with |d0 + w t| <= v t (the pursuer flies straight at speed v)."""
+    t = np.arange(dt, t_max, dt)
+    gap = np.hypot(d0[0] + w[0] * t, d0[1] + w[1] * t) - v * t
+    return float(t[np.argmax(gap <= 0)])
+
+
+def test_bound_covers_the_intercept_when_the_target_is_below_its_quantile_speed():
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        tk = TankerInfo(*rng.uniform(-800, 800, 2), 0.0, 3)
+        q = rng.uniform(0, 1000, 2)
+        speed, std = rng.uniform(0.0, 2.0), rng.uniform(0.0, 0.5)
+        zeta = speed + TEAM.z_alpha * std
+        u = rng.uniform(0.0, zeta)  # any true speed below the alpha-quantile
+        ang = rng.uniform(0, 2 * math.pi)
+        w = np.array([u * math.sin(ang), u * math.cos(ang)])
+        bound = service_time_bound(tk, q[0], q[1], speed, std, 0.0, TEAM)
+        caught = _first_catch(q - [tk.e_m, tk.n_m], w, TEAM.tanker_speed_m_s)
+        assert caught <= bound + 0.02
+
+
+def test_waiting_and_reloading_add_in_front():
+    team = TEAM
+    free = TankerInfo(0.0, 0.0, 0.0, 2)
+    busy = TankerInfo(0.0, 0.0, 50.0, 2)
+    empty = TankerInfo(0.0, 0.0, 0.0, 0)
+    b0 = service_time_bound(free, 300.0, 400.0, 0.0, 0.0, 10.0, team)
+    assert b0 == math.hypot(300, 400) / team.tanker_speed_m_s
+    assert service_time_bound(busy, 300.0, 400.0, 0.0, 0.0, 10.0, team) == 40.0 + b0
+    base = math.hypot(team.airbase_e_m, team.airbase_n_m) / team.tanker_speed_m_s + team.reload_time_s
+    leg = math.hypot(300 - team.airbase_e_m, 400 - team.airbase_n_m) / team.tanker_speed_m_s
+    assert abs(service_time_bound(empty, 300.0, 400.0, 0.0, 0.0, 10.0, team) - (base + leg)) < 1e-9
+
+
+def test_vectorised_bounds_equal_the_scalar_minimum():
+    rng = np.random.default_rng(2)
+    tankers = [TankerInfo(100.0, -50.0, 30.0, 1), TankerInfo(-600.0, -600.0, 0.0, 0), TankerInfo(900, 900, 200, 4)]
+    e, n = rng.uniform(0, 1000, 25), rng.uniform(0, 1000, 25)
+    sp, sd, now = rng.uniform(0, 0.2, 25), rng.uniform(0, 0.1, 25), rng.uniform(0, 300, 25)
+    got = service_time_bounds(tankers, e, n, sp, sd, now, TEAM)
+    for j in range(25):
+        want = min(service_time_bound(tk, e[j], n[j], sp[j], sd[j], now[j], TEAM) for tk in tankers)
+        assert abs(got[j] - want) < 1e-9
