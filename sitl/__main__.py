@@ -30,6 +30,8 @@ def _speedup(text: str) -> float:
         v = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"--speedup must be a positive number or 'max', got {text!r}") from None
+    if v == 0:
+        return 0.0  # 0 = as fast as it goes, as in the scenario's sim.speedup
     if not v > 0 or v != v or v == float("inf"):
         raise argparse.ArgumentTypeError(f"--speedup must be a positive number or 'max', got {text!r}")
     return v

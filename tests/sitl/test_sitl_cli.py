@@ -46,6 +46,14 @@ def test_bad_scenario_field_names_the_field(tmp_path):
     assert r.returncode == 2 and "count" in r.stderr and "Traceback" not in r.stderr
 
 
+def test_max_sim_time_as_fast_as_it_goes():
+    r = _run("--scenario", "test", "--speedup", "0.0", "--max-sim-time", "5", "--no-zenoh", "--base-port", "0",
+             "--mavlink-out", f"udp:127.0.0.1:{free_port()}")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout.split("SITL done: ", 1)[1])
+    assert summary["sim_time_s"] == pytest.approx(5.0) and summary["real_time_factor"] > 1.0
+
+
 def _start(tmp_path, *extra):
     ready = tmp_path / "ready.json"
     proc = subprocess.Popen([sys.executable, "-m", "sitl", "--scenario", "test", "--base-port", "0", "--no-zenoh",
