@@ -53,13 +53,17 @@ class Battery:
 
     def step(self, dt_s: float, throttle: float, armed: bool) -> bool:
         """Drain for ``dt_s``; True once when the charge first falls below ``low_pct``."""
-        self._draw = self.draw_fraction(throttle, armed)
-        if armed:
-            # ~30 s time constant: "time left" should not jump with every throttle blip
-            k = min(1.0, dt_s / 30.0)
-            self._draw_avg += k * (self._draw - self._draw_avg)
-        self.fraction = max(0.0, self.fraction - self._draw * dt_s / self.cfg.endurance_s)
-        if not self.low_reported and self.remaining_pct < self.cfg.low_pct:
+        c = self.cfg
+        if not armed:
+            self._draw = 0.0
+            return False
+        rel = throttle / c.nominal_throttle
+        draw = self._draw = (rel if rel > c.idle_fraction else c.idle_fraction) ** c.exponent
+        # ~30 s time constant: "time left" should not jump with every throttle blip
+        self._draw_avg += (dt_s / 30.0 if dt_s < 30.0 else 1.0) * (draw - self._draw_avg)
+        f = self.fraction - draw * dt_s / c.endurance_s
+        self.fraction = f if f > 0.0 else 0.0
+        if not self.low_reported and self.fraction * 100.0 < c.low_pct:
             self.low_reported = True
             return True
         return False

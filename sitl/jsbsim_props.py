@@ -6,9 +6,12 @@ autopilots deal in SI floats only.
 
 Two bundled models are used as they ship, with one derived copy:
 
-* ``F450`` (the scout): stock. Its FCS has rate loops behind ``fcs/ScasEngage``; the
-  pilot inputs ``fcs/{aileron,elevator,rudder}-cmd-norm`` are body-rate references
-  (0.75 rad/s per unit) and ``fcs/throttle-cmd-norm`` is the collective.
+* ``F450`` (the scout): its FCS has rate loops behind ``fcs/ScasEngage``; the pilot inputs
+  ``fcs/{aileron,elevator,rudder}-cmd-norm`` are body-rate references (0.75 rad/s per unit)
+  and ``fcs/throttle-cmd-norm`` is the collective. One change: the IMU, barometer and GPS
+  sensor systems are left out (our autopilot reads the true state, and they cost ~20 % of the
+  model's frame time), so the yaw-rate loop reads ``velocities/r-rad_sec`` instead of the IMU
+  gyro -- the alternative the model's own FlightControl.xml carries commented out.
 * ``C130`` (the tanker): a copy written at run time into a cache directory with two changes,
   (1) the T56 turbine engines drive JSBSim's ``direct`` thruster instead of ``t56_prop``
   (a turbine engine hands thrust in lbf to its thruster; a propeller thruster reads that as
@@ -39,6 +42,7 @@ __all__ = [
     "quiet_stdio",
     "jsbsim_root",
     "tanker_model_dir",
+    "scout_model_dir",
     "load_fdm",
     "Nodes",
 ]
@@ -145,18 +149,39 @@ def _c130_text(n_loads: int, load_kg: float) -> str:
     return text.replace("</mass_balance>", masses + "\n    </mass_balance>", 1)
 
 
+def _write_model(model: str, files: dict[str, str]) -> Path:
+    """Write ``files`` (name -> text) as aircraft ``model`` under a content-addressed cache dir."""
+    digest = hashlib.sha1("".join(k + v for k, v in sorted(files.items())).encode()).hexdigest()[:12]
+    uid = os.getuid() if hasattr(os, "getuid") else 0
+    base = Path(tempfile.gettempdir()) / f"sitl-jsbsim-{uid}-{model}-{digest}"
+    for name, text in files.items():
+        path = base / model / name
+        if not path.is_file():
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(f".{os.getpid()}.tmp")
+            tmp.write_text(text, encoding="utf-8")
+            os.replace(tmp, path)  # atomic: parallel test processes may race here
+    return base
+
+
 def tanker_model_dir(n_loads: int, load_kg: float) -> Path:
     """An aircraft directory holding ``C130/C130.xml`` adapted as described above (cached)."""
-    text = _c130_text(n_loads, load_kg)
-    digest = hashlib.sha1(text.encode()).hexdigest()[:12]
-    base = Path(tempfile.gettempdir()) / f"sitl-jsbsim-{os.getuid() if hasattr(os, 'getuid') else 0}-{digest}"
-    path = base / "C130" / "C130.xml"
-    if not path.is_file():
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)  # atomic: parallel test processes may race here
-    return base
+    return _write_model("C130", {"C130.xml": _c130_text(n_loads, load_kg)})
+
+
+def scout_model_dir() -> Path:
+    """An aircraft directory holding the F450 without its sensor systems (see above; cached)."""
+    src = jsbsim_root() / "aircraft" / "F450"
+    files = {p.name: p.read_text(encoding="utf-8") for p in src.glob("*.xml")}
+    main, fcs = files.get("F450.xml", ""), files.get("FlightControl.xml", "")
+    gyro = "<input>-sensor/imu/gyroZ_rps</input>"
+    if gyro not in fcs or '<system file="SensorImu.xml"/>' not in main:
+        raise RuntimeError("the bundled F450 model is not the one sitl.jsbsim_props knows how to adapt")
+    for sensor in ("SensorImu", "SensorBaro", "SensorGps"):
+        main = main.replace(f'<system file="{sensor}.xml"/>', "")
+    files["F450.xml"] = main
+    files["FlightControl.xml"] = fcs.replace(gyro, "<input>-velocities/r-rad_sec</input>")
+    return _write_model("F450", files)
 
 
 def load_fdm(model: str, rate_hz: float, aircraft_dir: Path | None = None):

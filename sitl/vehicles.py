@@ -23,7 +23,7 @@ from .autopilot.guidance import NavState, clip, drop_footprint
 from .autopilot.plane import PlaneAutopilot
 from .battery import Battery, BatteryConfig
 from .geo import LocalFrame
-from .jsbsim_props import FT_M, KG_LBS, Nodes, P, load_fdm, quiet_stdio, tanker_model_dir
+from .jsbsim_props import FT_M, KG_LBS, Nodes, P, load_fdm, quiet_stdio, scout_model_dir, tanker_model_dir
 from .scenario import Scenario
 from .vehicle_api import CopterMode, MissionItem, PlaneMode, VehicleEvent
 
@@ -56,6 +56,7 @@ class _JSBSimVehicle:
         rate = scenario.sim.jsbsim_rate_hz
         self._rate_hz = rate
         self._sub = max(1, int(round(rate / scenario.sim.autopilot_rate_hz)))
+        self._dt_ap = self._sub / rate
         self._frame = 0
         self._crashed = False
         self._battery_fs = False  # critical-battery failsafe has fired
@@ -102,10 +103,11 @@ class _JSBSimVehicle:
         if not self._state_ok(s):
             self._crash("Crash: state lost")
             return
-        self.ap.update(s)
-        self._apply(self.ap)
-        dt = self._sub / self._rate_hz
-        if self.battery.step(dt, self.throttle_pct / 100.0, self.ap.armed):
+        ap = self.ap
+        ap.update(s)
+        self._apply(ap)
+        dt = self._dt_ap
+        if self.battery.step(dt, ap.out[3], ap.armed):
             self.ap.say(f"Battery low: {self.battery.remaining_pct}%", 4)
             self.ap.emit("battery_low")
         if self.battery.fraction <= 0.0 and self.ap.armed and not self._battery_fs:
@@ -300,7 +302,7 @@ class ScoutVehicle(_JSBSimVehicle):
         frame = LocalFrame.from_site(scenario.site)
         e, n = float(start_enu_m[0]), float(start_enu_m[1])
         lat, lon, _ = frame.to_latlon(e, n)
-        fdm = load_fdm("F450", scenario.sim.jsbsim_rate_hz)
+        fdm = load_fdm("F450", scenario.sim.jsbsim_rate_hz, scout_model_dir())
         ic = {
             "ic/lat-geod-deg": lat, "ic/long-gc-deg": lon,
             "ic/terrain-elevation-ft": frame.alt0_m / FT_M, "ic/h-agl-ft": SCOUT_REST_AGL_M / FT_M,

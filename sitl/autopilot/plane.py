@@ -112,7 +112,6 @@ class PlaneAutopilot(MissionSequencer):
         self._alpha_trim = 0.1
         self.pitch_demand_rad = 0.0
         self.out = (0.0, 0.0, 0.0, 0.5)
-        self.on_circle_s = 0.0  # time spent on the current loiter circle (RTL reload uses it)
 
     # ------------------------------------------------------------------ commands
     def set_param(self, name: str, value: float) -> bool:
@@ -193,8 +192,6 @@ class PlaneAutopilot(MissionSequencer):
 
     # ------------------------------------------------------------------ navigation set-up
     def _loiter_at(self, e: float, n: float, radius: float, direction: float = 1.0) -> None:
-        if self.loiter_center != (e, n):
-            self.on_circle_s = 0.0
         self.loiter_center = (e, n)
         self.loiter_radius = max(abs(radius), 50.0)
         self.loiter_dir = direction
@@ -295,8 +292,6 @@ class PlaneAutopilot(MissionSequencer):
                 self._loiter_at(ge, gn, self.params["WP_LOITER_RAD"])
         if self.mode == PlaneMode.AUTO and self._active:
             self._verify_nav(s)
-        if self._on_circle(s):
-            self.on_circle_s += self.dt
         a_lat = self._lateral_accel(s)
         self.out = self._control(s, a_lat)
         return self.out
