@@ -53,11 +53,11 @@ def _time_bare(scenario, sim_s: float) -> float:
             fdm["fcs/throttle-cmd-norm"] = v.ap.params["MOT_THST_HOVER"]
         fdms.append(fdm)
     n = int(sim_s * scenario.sim.jsbsim_rate_hz)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(n):
         for fdm in fdms:
             fdm.run()
-    return sim_s / (time.perf_counter() - t0)
+    return sim_s / (time.perf_counter() - t0), sim_s / (time.process_time() - c0)
 
 
 def _time_vehicles(scenario, sim_s: float, warm_s: float) -> float:
@@ -71,14 +71,14 @@ def _time_vehicles(scenario, sim_s: float, warm_s: float) -> float:
         for v in team:
             v.step_to(k * dt)
     _send_targets(team, scenario)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for k in range(n_warm + 1, n_warm + n + 1):
         for v in team:
             v.step_to(k * dt)
-    return sim_s / (time.perf_counter() - t0)
+    return sim_s / (time.perf_counter() - t0), sim_s / (time.process_time() - c0)
 
 
-def _time_sitl(scenario, sim_s: float, warm_s: float) -> tuple[float, int, int]:
+def _time_sitl(scenario, sim_s: float, warm_s: float) -> tuple[float, float, int]:
     from sitl.runner import RunnerConfig, SitlRunner
 
     sink, port = _sink_port()
@@ -91,12 +91,12 @@ def _time_sitl(scenario, sim_s: float, warm_s: float) -> tuple[float, int, int]:
             runner.step()
         _send_targets(runner.vehicles, scenario)
         tx0 = sum(ep.stats.tx_messages for ep in runner.endpoints)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for _ in range(n):
             runner.step()
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         tx = sum(ep.stats.tx_messages for ep in runner.endpoints) - tx0
-        return sim_s / wall, tx, runner.camera.n_frames
+        return sim_s / wall, sim_s / cpu, tx
     finally:
         runner.close()
         sink.close()
@@ -108,14 +108,16 @@ def run(quick: bool = False) -> str:
     sc = load_scenario("demo")
     reps = 1 if quick else 5
     sim_s, warm_s = (15.0, 10.0) if quick else (120.0, 20.0)
-    bare, veh, full, msgs = [], [], [], []
+    rows = {"bare": [], "veh": [], "full": []}
+    msgs = []
     for _ in range(reps):  # interleaved, so all three see the same machine load
-        bare.append(_time_bare(sc, sim_s))
-        veh.append(_time_vehicles(sc, sim_s, warm_s))
-        rtf, tx, _ = _time_sitl(sc, sim_s, warm_s)
-        full.append(rtf)
+        rows["bare"].append(_time_bare(sc, sim_s))
+        rows["veh"].append(_time_vehicles(sc, sim_s, warm_s))
+        wall_rtf, cpu_rtf, tx = _time_sitl(sc, sim_s, warm_s)
+        rows["full"].append((wall_rtf, cpu_rtf))
         msgs.append(tx / sim_s)
-    mb, mv, mf = statistics.median(bare), statistics.median(veh), statistics.median(full)
+    med = {k: (statistics.median(w for w, _ in v), statistics.median(c for _, c in v)) for k, v in rows.items()}
+    (mb, cb), (mv, cv), (mf, cf) = med["bare"], med["veh"], med["full"]
     verdict = "met" if mf >= 30 else "NOT met"
     lines = [
         "## SITL: lockstep runner with MAVLink (demo team)",
@@ -127,11 +129,15 @@ def run(quick: bool = False) -> str:
         f"every vehicle streams its default telemetry ({statistics.median(msgs):.0f} messages per sim-s in "
         "all) to a UDP socket. Zenoh off (the referee publishes about once per sim-s).",
         "",
-        "| configuration | real-time factor (median) | ratio to ceiling |",
-        "|---|---:|---:|",
-        f"| JSBSim alone, same five aircraft, fixed inputs (ceiling) | {mb:.0f}x | 1.00 |",
-        f"| vehicles + autopilots, no MAVLink, no world | {mv:.0f}x | {mv / mb:.2f} |",
-        f"| whole SITL: + MAVLink endpoints, world, cameras, referee (`sitl.runner`) | {mf:.0f}x | {mf / mb:.2f} |",
+        "| configuration | real-time factor, wall (median) | ratio to ceiling | per CPU second (median) | ratio |",
+        "|---|---:|---:|---:|---:|",
+        f"| JSBSim alone, same five aircraft, fixed inputs (ceiling) | {mb:.0f}x | 1.00 | {cb:.0f}x | 1.00 |",
+        f"| vehicles + autopilots, no MAVLink, no world | {mv:.0f}x | {mv / mb:.2f} | {cv:.0f}x | {cv / cb:.2f} |",
+        f"| whole SITL: + MAVLink endpoints, world, cameras, referee (`sitl.runner`) | {mf:.0f}x | {mf / mb:.2f} "
+        f"| {cf:.0f}x | {cf / cb:.2f} |",
+        "",
+        "The machine is shared by several jobs: the CPU-time column (sim seconds per CPU second of this",
+        "process) is the steadier comparison; the wall column is what a user sees.",
         "",
         f"Goal: >= 30x real time for the demo team on this 2-core machine: {verdict}.",
     ]
