@@ -100,9 +100,6 @@ class _JSBSimVehicle:
         s = self._read_state()
         if self._crashed:
             return
-        if not self._state_ok(s):
-            self._crash("Crash: state lost")
-            return
         ap = self.ap
         ap.update(s)
         self._apply(ap)
@@ -121,11 +118,6 @@ class _JSBSimVehicle:
     def _after_tick(self, s: NavState, dt: float) -> None:
         """Hook for subclasses."""
 
-    def _state_ok(self, s: NavState) -> bool:
-        # one isfinite on a sum: a NaN or an infinity anywhere makes the sum non-finite
-        return math.isfinite(s.e_m + s.n_m + s.u_m + s.ve_m_s + s.vn_m_s + s.vu_m_s + s.roll_rad + s.pitch_rad
-                             + s.yaw_rad + s.p_rad_s + s.q_rad_s + s.r_rad_s)
-
     def _crash(self, text: str) -> None:
         if self._crashed:
             return
@@ -138,8 +130,16 @@ class _JSBSimVehicle:
         self.ap.emit("landed")
 
     def _read_state(self) -> NavState:
-        (lat, lon, h, ve, vn, vd, phi, th, psi, p, q, r, vt, agl, alpha, beta) = [g() for g in self._getters]
+        """Refresh ``self.s`` from JSBSim; a crashed vehicle keeps its last good state (so nothing
+        downstream, MAVLink or Foxglove, ever sees a NaN)."""
         s = self.s
+        if self._crashed:
+            return s
+        raw = [g() for g in self._getters]
+        if not math.isfinite(sum(raw)):  # a NaN or an infinity anywhere makes the sum non-finite
+            self._crash("Crash: state lost")
+            return s
+        (lat, lon, h, ve, vn, vd, phi, th, psi, p, q, r, vt, agl, alpha, beta) = raw
         s.t_s = self._frame / self._rate_hz
         s.e_m = (lon - self.frame.lon0_deg) * self._m_per_deg_e
         s.n_m = (lat - self.frame.lat0_deg) * self._m_per_deg_n

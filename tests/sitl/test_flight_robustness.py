@@ -35,6 +35,8 @@ def test_nan_state_marks_the_vehicle_crashed_without_raising(scenario):
     v.step_to(v.t_s + 2.0)  # must not raise
     v.step_to(v.t_s + 2.0)
     assert v.crashed and not v.armed and v.landed_state == 1
+    assert np.all(np.isfinite(v.position_enu_m)) and math.isfinite(v.lat_deg)  # last good state kept
+    assert abs(v.relative_alt_m - 20.0) < 3.0
     ev = v.pop_events()
     assert "landed" in [e.kind for e in ev]
     assert any(e.kind == "statustext" and e.severity <= 2 for e in ev)
