@@ -61,7 +61,6 @@ class _JSBSimVehicle:
         self._crashed = False
         self._battery_fs = False  # critical-battery failsafe has fired
         self._frozen = False  # skip JSBSim while resting disarmed on the ground
-        self._events: list[VehicleEvent] = []
         self.s = NavState()
         self.ap._s = self.s  # the autopilot sees the same (in-place updated) state object
         n = self.nodes
@@ -315,9 +314,8 @@ class ScoutVehicle(_JSBSimVehicle):
         for i in range(1, 4):
             nodes.set(P.throttle_n(i), 0.0)
         sc = scenario.scouts
-        ap = CopterAutopilot(frame, scenario.sim.autopilot_rate_hz, params)
-        ap.params["WPNAV_SPEED"] = sc.cruise_speed_m_s * 100.0
-        ap.params["RTL_ALT"] = sc.altitude_m * 100.0
+        from_scenario = {"WPNAV_SPEED": sc.cruise_speed_m_s * 100.0, "RTL_ALT": sc.altitude_m * 100.0}
+        ap = CopterAutopilot(frame, scenario.sim.autopilot_rate_hz, {**from_scenario, **(params or {})})
         ap.mode = CopterMode.LOITER
         hover = ap.params["MOT_THST_HOVER"]
         battery = Battery(BatteryConfig(endurance_s=sc.battery_s, nominal_throttle=hover,
@@ -390,15 +388,13 @@ class TankerVehicle(_JSBSimVehicle):
         nodes.set(P.set_running, -1.0)
         trim_thr = _trim(fdm, nodes)
         home = (scenario.site.airbase_e_m, scenario.site.airbase_n_m)
-        ap = PlaneAutopilot(frame, scenario.sim.autopilot_rate_hz, home, params)
-        ap.params["AIRSPEED_CRUISE"] = tk.cruise_speed_m_s
-        ap.params["TRIM_ARSPD_CM"] = tk.cruise_speed_m_s * 100.0
-        ap.params["ARSPD_FBW_MIN"] = tk.v_min_m_s
-        ap.params["ARSPD_FBW_MAX"] = tk.v_max_m_s
-        ap.params["LIM_ROLL_CD"] = tk.bank_max_deg * 100.0
-        ap.params["ALT_HOLD_RTL"] = tk.altitude_m * 100.0
-        ap.params["TRIM_THROTTLE"] = round(100.0 * trim_thr, 1)
-        ap.params["WP_LOITER_RAD"] = holding_radius_m(tk)
+        from_scenario = {
+            "AIRSPEED_CRUISE": tk.cruise_speed_m_s, "TRIM_ARSPD_CM": tk.cruise_speed_m_s * 100.0,
+            "ARSPD_FBW_MIN": tk.v_min_m_s, "ARSPD_FBW_MAX": tk.v_max_m_s, "LIM_ROLL_CD": tk.bank_max_deg * 100.0,
+            "ALT_HOLD_RTL": tk.altitude_m * 100.0, "TRIM_THROTTLE": round(100.0 * trim_thr, 1),
+            "WP_LOITER_RAD": holding_radius_m(tk),
+        }
+        ap = PlaneAutopilot(frame, scenario.sim.autopilot_rate_hz, home, {**from_scenario, **(params or {})})
         ap.tgt_alt = u
         battery = Battery(BatteryConfig(endurance_s=tk.battery_s, nominal_throttle=max(trim_thr, 0.1),
                                         capacity_mah=ap.params["BATT_CAPACITY"], cells=7, exponent=1.0,
