@@ -233,20 +233,23 @@ class MavlinkVehicle:
                 if exc.errno not in (errno.ECONNREFUSED, errno.ENOBUFS, errno.EAGAIN, errno.EHOSTUNREACH):
                     log.debug("sysid %d: sendto %s: %s", self.sysid, a, exc)
 
-    def poll(self) -> int:
-        """Receive and handle every pending datagram; return how many there were."""
+    def poll(self, max_datagrams: int = 2000) -> int:
+        """Receive and handle pending datagrams (at most ``max_datagrams``: a flood must not
+        stall the clock; the rest waits for the next frame); return how many there were."""
         n = 0
-        while True:
+        while n < max_datagrams:
             try:
                 data, addr = self.sock.recvfrom(65535)
             except (BlockingIOError, InterruptedError):
                 return n
             except OSError:  # ICMP errors surface here on some systems: not fatal
                 self.stats.tx_errors += 1
+                n += 1
                 continue
             n += 1
             self.stats.rx_datagrams += 1
             self._handle_datagram(data, addr)
+        return n
 
     def _parse(self, data: bytes) -> list:
         """All messages in one datagram; garbage and partial packets are counted and dropped."""
@@ -319,9 +322,21 @@ class MavlinkVehicle:
             if self.t_s >= due:
                 nxt = due + interval
                 due = self._next_due[msgid] = nxt if nxt > self.t_s else self.t_s + interval
-                self._send(self._builders[msgid]())
+                self._send_built(msgid)
             nxt_any = min(nxt_any, due)
         self._next_any = nxt_any
+
+    def _send_built(self, msgid: int, addr=None) -> None:
+        """Build and send one telemetry message; a vehicle state that cannot be encoded
+        (e.g. a NaN where MAVLink wants an integer) costs that one message, never the loop."""
+        try:
+            msg = self._builders[msgid]()
+        except (ValueError, OverflowError, TypeError) as exc:
+            self.stats.tx_errors += 1
+            if self.stats.tx_errors <= 3:
+                log.warning("sysid %d: cannot build message %d: %s", self.sysid, msgid, exc)
+            return
+        self._send(msg, addr)
 
     def _report_event(self, ev) -> None:
         if ev.kind == "item_reached":
@@ -336,8 +351,11 @@ class MavlinkVehicle:
 
     def send_detection(self, det) -> None:
         """A FIRE_DETECTION from this scout (``det`` has the fields of ``estimators.Detection``)."""
-        self._detection_seq += 1
         lat, lon, _ = self.frame.to_latlon(det.scout_e_m, det.scout_n_m, det.scout_u_m)
+        if not (math.isfinite(lat) and math.isfinite(lon) and math.isfinite(det.t_s)):
+            self.stats.tx_errors += 1
+            return
+        self._detection_seq += 1
         self._send(mav.MAVLink_fire_detection_message(
             int(round(det.t_s * 1e6)), self._detection_seq, self.sysid,
             det.scout_e_m, det.scout_n_m, det.scout_u_m, int(round(lat * 1e7)), int(round(lon * 1e7)),
@@ -548,7 +566,7 @@ class MavlinkVehicle:
         builder = self._builders.get(msgid)
         if builder is None:
             return MavResult.UNSUPPORTED
-        self._after_ack.append((builder(), addr))
+        self._after_ack.append((builder(), addr))  # a builder error here is caught by _handle_datagram
         return MavResult.ACCEPTED
 
     def _on_request_data_stream(self, msg, addr) -> None:

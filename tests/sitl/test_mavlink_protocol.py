@@ -247,3 +247,25 @@ def test_requests_autopilot_version_home_intervals_ftp(sitl):
     cl.conn.mav.file_transfer_protocol_send(0, 1, 1, payload)
     ftp = cl.recv("FILE_TRANSFER_PROTOCOL", 2.0, src=1)
     assert ftp.payload[3] == 129 and ftp.payload[5] == 4 and ftp.payload[0] == 8
+
+
+def test_unencodable_vehicle_state_costs_messages_not_the_loop():
+    """A vehicle reporting NaN (say, a diverged model) must not stop the endpoint."""
+    from sitl.mavlink_vehicle import MavlinkVehicle
+
+    sc = load_scenario("test")
+    frame = LocalFrame.from_site(sc.site)
+    v = KinematicVehicle(1, "scout", frame)
+    port = free_port()
+    cl = Client(port)
+    ep = MavlinkVehicle(v, frame, [("127.0.0.1", port)])
+    try:
+        ep.update(0.0)
+        v._p[:] = float("nan")  # position, hence lat/lon and altitudes, become NaN
+        for k in range(1, 21):
+            ep.update(k * 0.25)
+        assert ep.stats.tx_errors > 0
+        assert cl.recv("HEARTBEAT", 2.0, src=1) is not None  # what can be encoded still goes out
+    finally:
+        ep.close()
+        cl.close()
