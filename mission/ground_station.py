@@ -206,7 +206,7 @@ class GroundStation:
             return
         last_sim, last_wall = self._last_state_pub.get(sysid, (-1e9, -1e9))
         now = time.monotonic()
-        if view.t_s - last_sim < 0.5 and now - last_wall < 0.2:
+        if view.t_s - last_sim < 0.25 and now - last_wall < 0.2:
             return
         self._last_state_pub[sysid] = (view.t_s, now)
         state = view.state_dict()
@@ -280,8 +280,11 @@ class GroundStation:
             print(format_summary(self.summary, self.run_id))
             if self.args.summary_json:
                 Path(self.args.summary_json).write_text(json.dumps(self.summary, indent=2, allow_nan=False) + "\n")
+        if self.link is not None:
+            self.link.quiesce()  # nothing goes out after this: sent counts are final before the SITL stops
         if self.actuator is not None:
             self.actuator.close()
+        time.sleep(0.2)
         self._stop_sitl()
         if self.link is not None:
             self.link.close()

@@ -373,6 +373,7 @@ class FleetLink:
         self._forwards: list[tuple[socket.socket, tuple]] = []
         self._listeners: list[Callable] = []
         self._closed = threading.Event()
+        self._quiet = threading.Event()
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._peer = None
         try:
@@ -488,6 +489,8 @@ class FleetLink:
         proxy = self.vehicles.get(sysid)
         if proxy is None or proxy.addr is None:
             raise LinkError(f"no vehicle with sysid {sysid} on this link")
+        if self._quiet.is_set():
+            raise LinkError("link is shutting down: nothing more is sent")
         with self._send_lock:
             buf = msg.pack(self.mav)
             self.mav.seq = (self.mav.seq + 1) % 256
@@ -499,6 +502,8 @@ class FleetLink:
     def _heartbeat_loop(self) -> None:
         """A GCS heartbeat to every vehicle at 1 Hz (wall) and heartbeat-loss detection."""
         while not self._closed.wait(1.0):
+            if self._quiet.is_set():
+                continue
             hb = self.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
                                            mavlink.MAV_STATE_ACTIVE)
             if self._peer is not None:
@@ -543,7 +548,13 @@ class FleetLink:
             time.sleep(0.05)
         raise LinkError(f"only {len(self.vehicles)} of {n} vehicles heard within {timeout_s:.0f} s")
 
+    def quiesce(self) -> None:
+        """Stop sending (heartbeats, commands) but keep receiving: the end of a mission."""
+        with self._send_lock:
+            self._quiet.set()
+
     def close(self) -> None:
+        self._quiet.set()
         self._closed.set()
         for th in self._threads:
             th.join(timeout=1.0)

@@ -1,0 +1,208 @@
+"""A whole `test` mission: real SITL (JSBSim), MAVLink over UDP, Zenoh, MCAP; checked from outside.
+
+One module-scoped run of ``python -m mission.ground_station --sitl --scenario test`` with
+* an outside Zenoh subscriber (``python -m mission.listen``, another process),
+* a watching ground station on ``--forward`` (a UDP socket here, parsing with pymavlink),
+then the summary, the MCAP (read back by the mcap library), the SITL's own link counters and a
+replay of the recorded MAVLink input through a fresh core without any truth.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import re
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections import Counter
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+
+from mission import topics
+from mission.actuator import RecordingActuator
+from mission.core import MissionCore
+from mission.dialect import mavlink
+from mission.planning import PlannerBridge
+from mission.policies import resolve_policy
+from sitl.scenario import load_scenario
+
+PY = sys.executable
+SPEEDUP = "30"
+
+
+def _free(kind):
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class _Watcher:
+    """The --forward peer: counts every forwarded MAVLink message per (sysid, type)."""
+
+    def __init__(self):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.2)
+        self.counts: Counter = Counter()
+        self._parsers = {}
+        self._stop = threading.Event()
+        self.th = threading.Thread(target=self._run, daemon=True)
+        self.th.start()
+
+    @property
+    def port(self):
+        return self.sock.getsockname()[1]
+
+    def _run(self):
+        while not self._stop.is_set():
+            try:
+                data, addr = self.sock.recvfrom(65536)
+            except TimeoutError:
+                continue
+            p = self._parsers.setdefault(addr, mavlink.MAVLink(None))
+            for m in p.parse_buffer(data) or []:
+                if m.get_type() != "BAD_DATA":
+                    self.counts[(m.get_srcSystem(), m.get_type())] += 1
+
+    def close(self):
+        time.sleep(0.3)
+        self._stop.set()
+        self.th.join()
+        self.sock.close()
+
+
+@pytest.fixture(scope="module")
+def mission_run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("gs")
+    zport = _free(socket.SOCK_STREAM)
+    watcher = _Watcher()
+    cmd = [PY, "-m", "mission.ground_station", "--sitl", "--scenario", "test", "--policy", "myopic",
+           "--speedup", SPEEDUP, "--log-dir", str(tmp / "logs"), "--zenoh-listen", f"tcp/127.0.0.1:{zport}",
+           "--forward", f"udp:127.0.0.1:{watcher.port}", "--summary-json", str(tmp / "summary.json")]
+    gs = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    first = gs.stdout.readline()
+    listen_out = open(tmp / "listen.jsonl", "w")  # noqa: SIM115
+    listener = subprocess.Popen([PY, "-m", "mission.listen", "firefight/**", "--connect", f"tcp/127.0.0.1:{zport}"],
+                                stdout=listen_out, stderr=subprocess.PIPE, text=True)
+    try:
+        out, err = gs.communicate(timeout=240)
+    finally:
+        if gs.poll() is None:
+            gs.kill()
+        time.sleep(1.0)
+        listener.terminate()
+        listener.wait(10)
+        listen_out.close()
+        watcher.close()
+    run_dir = next((tmp / "logs").iterdir())
+    return {"rc": gs.returncode, "stdout": first + out, "stderr": err, "dir": run_dir, "tmp": tmp,
+            "forwarded": watcher.counts, "listen": (tmp / "listen.jsonl").read_text().splitlines()}
+
+
+def _read_mcap(run_dir: Path):
+    (path,) = run_dir.glob("*.mcap")
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        msgs = [(ch.topic, sc.name if sc else None, sc.encoding if sc else None, json.loads(m.data))
+                for sc, ch, m in reader.iter_messages(log_time_order=False)]
+    return summary, msgs
+
+
+def test_mission_flies_to_the_end_with_a_sane_summary(mission_run):
+    r = mission_run
+    assert r["rc"] == 0, r["stderr"][-2000:]
+    assert "Traceback" not in r["stderr"]
+    s = json.loads((r["tmp"] / "summary.json").read_text())
+    assert s["finished"] and s["reason"].startswith("all fires out")
+    assert s["fires_total"] == 2 and s["fires_out"] == 2
+    assert 0 < s["time_to_find_all_s"] <= s["time_to_extinguish_all_s"] <= s["t"] + 1.0
+    assert s["sorties"] >= 1 and s["drops"] >= 1
+    assert 0.0 < s["discounted_reward"] <= 100.0
+    assert 0.0 <= s["drop_accuracy"] <= 1.0
+    assert s["decision_latency_p50_ms"] <= s["decision_latency_p99_ms"]
+    assert "mission summary" in r["stdout"] and "time to extinguish all" in r["stdout"]
+    assert (r["dir"] / "scenario.toml").is_file()
+    assert load_scenario(r["dir"] / "scenario.toml") == load_scenario("test")
+    assert re.fullmatch(r"test-myopic-s1-\d{8}T\d{6}Z", r["dir"].name)
+
+
+def test_mcap_has_summary_location_fix_per_vehicle_and_all_topics(mission_run):
+    summary, msgs = _read_mcap(mission_run["dir"])
+    assert summary is not None and summary.statistics.message_count == len(msgs)
+    assert summary.chunk_indexes
+    by_topic = Counter(t for t, *_ in msgs)
+    fixes = {t for t, name, enc, _ in msgs if name == "foxglove.LocationFix" and enc == "jsonschema"}
+    assert fixes == {topics.topic_location(1), topics.topic_location(2)}
+    for t in (topics.TOPIC_TRACKS, topics.TOPIC_DECISION, topics.topic_tasks(2), topics.TOPIC_SUMMARY,
+              topics.TOPIC_TRUTH_FIRES, topics.TOPIC_TRUTH_EVENTS, topics.topic_vehicle_state(1),
+              topics.topic_mavlink("in", 1), topics.topic_mavlink("out", 2)):
+        assert by_topic[t] > 0, t
+    # tracks carry covariances; decisions carry T_UB/TEB for dispatches; drops carry their point
+    tracks = [p for t, _, _, p in msgs if t == topics.TOPIC_TRACKS and p["tracks"]]
+    assert tracks and len(tracks[-1]["tracks"][0]["cov_en_m2"]) == 4
+    dispatch = [p for t, _, _, p in msgs if t == topics.TOPIC_DECISION and p.get("tanker") is not None]
+    assert dispatch and all(p["t_ub_s"] > 0 and len(p["teb"]) == p["n_points"] >= 1 for p in dispatch)
+    drops = [p for t, _, _, p in msgs if t == topics.topic_tasks(2) and p["status"] == "drop"]
+    assert drops and all({"drop_e_m", "drop_n_m", "heading_deg"} <= set(p) for p in drops)
+    # vehicle state at >= 2 Hz per vehicle (sim time)
+    s = json.loads((mission_run["tmp"] / "summary.json").read_text())
+    for sysid in (1, 2):
+        assert by_topic[topics.topic_vehicle_state(sysid)] >= 2.0 * (s["t"] - 30.0)
+
+
+def test_mavlink_counts_match_both_ends(mission_run):
+    """In: what the watching station got forwarded (every vehicle datagram). Out: what the SITL's
+    vehicles counted as received (their own counters, printed at exit)."""
+    _, msgs = _read_mcap(mission_run["dir"])
+    rec_in, rec_out = Counter(), Counter()
+    for t, _, _, p in msgs:
+        if t.startswith("/mavlink/in/"):
+            rec_in[(p["sysid"], p["type"])] += 1
+        elif t.startswith("/mavlink/out/"):
+            rec_out[p["sysid"]] += 1
+    fwd = mission_run["forwarded"]
+    assert sum(rec_in.values()) > 1000
+    assert rec_in == fwd
+    log = (mission_run["dir"] / "sitl.log").read_text()
+    done = json.loads(log.split("SITL done: ", 1)[1].splitlines()[0])
+    assert {int(k): v["rx_messages"] for k, v in done["links"].items()} == dict(rec_out)
+    assert rec_in[(1, "FIRE_DETECTION")] > 0
+
+
+def test_outside_subscriber_sees_every_key(mission_run):
+    keys = Counter(json.loads(ln)["key"] for ln in mission_run["listen"] if ln.strip())
+    want = [topics.key_vehicle_state(1), topics.key_vehicle_state(2), topics.KEY_TRACKS, topics.KEY_DECISION,
+            topics.key_tasks(2), topics.KEY_SUMMARY, topics.KEY_TRUTH_FIRES, topics.KEY_TRUTH_EVENTS]
+    missing = [k for k in want if keys[k] == 0]
+    assert not missing, (missing, keys)
+    summary = [json.loads(ln)["value"] for ln in mission_run["listen"] if '"firefight/summary"' in ln]
+    assert summary[-1]["fires_out"] == 2
+
+
+def test_decisions_replay_identically_without_truth(mission_run):
+    """Feed the recorded vehicle messages (no truth at all) to a fresh core: same decisions."""
+    _, msgs = _read_mcap(mission_run["dir"])
+    sc = load_scenario(mission_run["dir"] / "scenario.toml")
+    live = [p for t, _, _, p in msgs if t == topics.TOPIC_DECISION]
+    replayed = []
+    core = MissionCore(sc, resolve_policy("myopic", sc), RecordingActuator(),
+                       lambda k, p: replayed.append(p) if k == topics.KEY_DECISION else None,
+                       seed=1, planner=PlannerBridge(sc))
+    parser = mavlink.MAVLink(None)
+    for t, _, _, p in msgs:
+        if t.startswith("/mavlink/in/"):
+            (m,) = parser.parse_buffer(base64.b64decode(p["raw_b64"]))
+            core.feed(p["sysid"], m)
+    def key(d):
+        return (round(d["t"], 3), d["scout"], d["action"], d["track_id"], d["tanker"], d["n_points"], d["stage"])
+
+    assert len(live) >= 3
+    n = len(live)
+    assert [key(d) for d in replayed[:n]] == [key(d) for d in live]
