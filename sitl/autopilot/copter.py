@@ -150,6 +150,8 @@ class CopterAutopilot(MissionSequencer):
     def set_mode(self, mode: int) -> int:
         if mode not in _FLYABLE:
             return MavResult.UNSUPPORTED
+        if mode == self.mode:
+            return MavResult.ACCEPTED  # ArduPilot: re-selecting the current mode changes nothing
         s = self._s
         prev = self.mode
         self.mode = mode

@@ -139,6 +139,8 @@ class PlaneAutopilot(MissionSequencer):
     def set_mode(self, mode: int) -> int:
         if mode not in _MODES:
             return MavResult.UNSUPPORTED
+        if mode == self.mode:
+            return MavResult.ACCEPTED  # ArduPilot: re-selecting the current mode changes nothing
         s = self._s
         prev = self.mode
         if prev == PlaneMode.AUTO and mode != PlaneMode.AUTO:

@@ -68,6 +68,8 @@ def test_takeoff_to_30m_and_hold_within_2m(scenario, wind_m_s):
     assert v.set_mode(CopterMode.GUIDED) == MavResult.ACCEPTED
     assert v.arm(True) == MavResult.ACCEPTED and v.armed
     assert v.takeoff(30.0) == MavResult.ACCEPTED
+    _fly(v, 3.0)
+    assert v.set_mode(CopterMode.GUIDED) == MavResult.ACCEPTED  # re-selecting GUIDED keeps the climb
     climb = _fly(v, 25.0)
     assert climb[-1, 3] == pytest.approx(30.0, abs=2.0)
     hold = _fly(v, 45.0)
