@@ -35,6 +35,7 @@ __all__ = [
     "process_jacobian",
     "process_noise",
     "batch_velocity_and_jacobian",
+    "edge_time",
     "batch_predict",
     "forecast",
 ]
@@ -125,17 +126,49 @@ def _propagate_blocks(P: np.ndarray, J: np.ndarray, tau, noise: ProcessNoise) ->
     return out
 
 
-def batch_predict(X: np.ndarray, P: np.ndarray, dt, spread_scale_m_s: float,
-                  noise: ProcessNoise) -> tuple[np.ndarray, np.ndarray]:
-    """EKF prediction of many tracks at once (new arrays): the same as ``F P F^T + Q`` per track."""
+def edge_time(Q: np.ndarray, V: np.ndarray, bounds_m) -> np.ndarray:
+    """Time ``(N,)`` for mean positions ``Q`` moving at ``V`` to reach the map edge ``[0, w] x [0, h]``:
+    0 if already at/beyond it and moving outwards, inf if never (or ``bounds_m`` is None)."""
+    t = np.full(len(Q), np.inf)
+    if bounds_m is None:
+        return t
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for k, hi in enumerate(bounds_m):
+            v, q = V[:, k], Q[:, k]
+            tk = np.where(v > 0, (hi - q) / v, np.where(v < 0, -q / v, np.inf))
+            t = np.minimum(t, tk)
+    return np.maximum(t, 0.0)
+
+
+def _add_stopped_noise(P: np.ndarray, tau, noise: ProcessNoise) -> None:
+    """In place: the random walks of a stopped fire (F = I) over ``tau (N,)``."""
+    for i, q in enumerate((noise.q_pos_m2_s, noise.q_pos_m2_s, *noise.qp)):
+        P[:, i, i] += q * tau
+
+
+def batch_predict(X: np.ndarray, P: np.ndarray, dt, spread_scale_m_s: float, noise: ProcessNoise,
+                  bounds_m=None) -> tuple[np.ndarray, np.ndarray]:
+    """EKF prediction of many tracks at once (new arrays): the same as ``F P F^T + Q`` per track.
+
+    With ``bounds_m = (width, height)`` the map edge is a fire break, as in the world model: a mean
+    that reaches it stops there (the step is split at that time; afterwards F = I and only the
+    random walks act). Splitting keeps one step over tau equal to many smaller ones.
+    """
     V, J = batch_velocity_and_jacobian(X, spread_scale_m_s)
+    dtv = np.broadcast_to(np.asarray(dt, dtype=float), (len(X),))
+    t1 = np.minimum(dtv, edge_time(X[:, :2], V, bounds_m))
     Xn = X.copy()
-    dtv = np.asarray(dt, dtype=float)
-    Xn[:, :2] += (dtv[:, None] if dtv.ndim else dtv) * V
-    return Xn, _propagate_blocks(P, J, dt, noise)
+    Xn[:, :2] += t1[:, None] * V
+    Pn = _propagate_blocks(P, J, t1, noise)
+    t2 = dtv - t1
+    if np.any(t2 > 0.0):
+        _add_stopped_noise(Pn, t2, noise)
+    return Xn, Pn
 
 
-def forecast(x, P, tau_s: float, spread_scale_m_s: float, noise: ProcessNoise) -> tuple[np.ndarray, np.ndarray]:
+def forecast(x, P, tau_s: float, spread_scale_m_s: float, noise: ProcessNoise,
+             bounds_m=None) -> tuple[np.ndarray, np.ndarray]:
     """Predicted state mean and covariance ``tau_s`` ahead, prediction steps only (no measurements)."""
-    Xn, Pn = batch_predict(np.asarray(x, float)[None], np.asarray(P, float)[None], tau_s, spread_scale_m_s, noise)
+    Xn, Pn = batch_predict(np.asarray(x, float)[None], np.asarray(P, float)[None], tau_s, spread_scale_m_s, noise,
+                           bounds_m)
     return Xn[0], Pn[0]

@@ -11,6 +11,8 @@ prediction the mean of R, U, theta does not change, so (see :mod:`estimators.pro
     q(tau) = q + tau v,    P_qq(tau) = M0 + tau M1 + tau^2 M2 + tau^3 M3
 
 with ``M0 = P_qq``, ``M1 = J P_pq + P_qp J^T + q_pos I``, ``M2 = J P_pp J^T``, ``M3 = J Qp J^T / 3``.
+With map bounds, tau is cut at the time ``t_e`` the mean reaches the edge (a fire break, as in
+the world model) and ``q_pos (tau - t_e) I`` is added after it.
 These are cached per tracker epoch, so :meth:`Track.position_cov_at` costs a few 2x2 adds.
 """
 
@@ -26,7 +28,7 @@ from scipy.stats import chi2
 from sitl.fire_dynamics import spread_rate, spread_rate_grad
 
 from .measurement import MeasurementNoise, measurement_jacobian, wrap_angle
-from .process import ProcessNoise, _propagate_blocks, batch_velocity_and_jacobian
+from .process import ProcessNoise, batch_predict, batch_velocity_and_jacobian, edge_time
 
 __all__ = ["Track", "TrackContext"]
 
@@ -40,6 +42,7 @@ class TrackContext:
     process_noise: ProcessNoise
     measurement_noise: MeasurementNoise
     default_altitude_m: float
+    map_bounds_m: tuple | None = None  # (width, height): the map edge is a fire break
     epoch: int = 0
     _z_cache: dict = field(default_factory=dict)
 
@@ -54,7 +57,7 @@ class Track:
     """A firespot track (confirmed or tentative); see the module docstring for the forecast."""
 
     __slots__ = ("id", "x", "P", "confirmed", "hits", "misses", "born_t_s", "last_seen_t_s", "intensity_kw_m",
-                 "_ctx", "_cache_epoch", "_v", "_J", "_M", "_fast", "_alive")
+                 "_ctx", "_cache_epoch", "_v", "_J", "_M", "_fast", "_t_edge", "_alive")
 
     def __init__(self, track_id: int, x: np.ndarray, P: np.ndarray, ctx: TrackContext, t_s: float,
                  intensity_kw_m: float):
@@ -85,8 +88,9 @@ class Track:
 
     @property
     def velocity_m_s(self) -> np.ndarray:
+        """Current mean velocity (zero once the mean has stopped at the map edge)."""
         self._refresh()
-        return self._v.copy()
+        return self._v.copy() if self._t_edge > 0.0 else np.zeros(2)
 
     @property
     def r(self) -> float:
@@ -112,7 +116,7 @@ class Track:
         self.x, self.P = self.x.copy(), self.P.copy()
         c = self._ctx
         self._ctx = TrackContext(c.t_s, c.spread_scale_m_s, c.process_noise, c.measurement_noise,
-                                 c.default_altitude_m, epoch=c.epoch)
+                                 c.default_altitude_m, c.map_bounds_m, epoch=c.epoch)
         self._alive = False
 
     def _refresh(self) -> None:
@@ -120,6 +124,7 @@ class Track:
             return
         V, J = batch_velocity_and_jacobian(self.x[None], self._ctx.spread_scale_m_s)
         self._v, self._J = V[0], J[0]
+        self._t_edge = float(edge_time(self.x[None, :2], V, self._ctx.map_bounds_m)[0])
         J = self._J
         B = self.P[:2, 2:]
         JBt = J @ B.T
@@ -128,7 +133,8 @@ class Track:
                    J @ self.P[2:, 2:] @ J.T, (J * qn.qp) @ J.T / 3.0)
         # plain floats for the hot path: numpy's per-call overhead dominates 2x2 arithmetic
         self._fast = (float(self.x[0]), float(self.x[1]), float(self._v[0]), float(self._v[1]),
-                      tuple((float(m[0, 0]), float(m[0, 1]), float(m[1, 1])) for m in self._M))
+                      tuple((float(m[0, 0]), float(m[0, 1]), float(m[1, 1])) for m in self._M), self._t_edge,
+                      float(qn.q_pos_m2_s))
         self._cache_epoch = self._ctx.epoch
 
     # ------------------------------------------------------------------ forecast
@@ -136,26 +142,27 @@ class Track:
         """Predicted mean position ``tau_s`` seconds after :attr:`t_s`."""
         if self._cache_epoch != self._ctx.epoch:
             self._refresh()
-        px, py, vx, vy, _ = self._fast
-        return np.array([px + tau_s * vx, py + tau_s * vy])
+        px, py, vx, vy, _, t_edge, _ = self._fast
+        t = min(tau_s, t_edge)
+        return np.array([px + t * vx, py + t * vy])
 
     def position_cov_at(self, tau_s: float) -> np.ndarray:
         """Predicted 2x2 position covariance ``tau_s`` ahead (prediction steps only), closed form."""
         if self._cache_epoch != self._ctx.epoch:
             self._refresh()
-        m0, m1, m2, m3 = self._fast[4]
-        t = tau_s
-        a = m0[0] + t * (m1[0] + t * (m2[0] + t * m3[0]))
+        (m0, m1, m2, m3), t_edge, q_pos = self._fast[4:]
+        t = min(tau_s, t_edge)
+        stopped = q_pos * (tau_s - t)  # after reaching the map edge only the position random walk acts
+        a = m0[0] + t * (m1[0] + t * (m2[0] + t * m3[0])) + stopped
         b = m0[1] + t * (m1[1] + t * (m2[1] + t * m3[1]))
-        c = m0[2] + t * (m1[2] + t * (m2[2] + t * m3[2]))
+        c = m0[2] + t * (m1[2] + t * (m2[2] + t * m3[2])) + stopped
         return np.array([[a, b], [b, c]])
 
     def state_at(self, tau_s: float) -> tuple[np.ndarray, np.ndarray]:
         """Predicted full state mean (5,) and covariance (5, 5) ``tau_s`` ahead."""
-        self._refresh()
-        x = self.x.copy()
-        x[:2] += tau_s * self._v
-        return x, _propagate_blocks(self.P[None], self._J[None], tau_s, self._ctx.process_noise)[0]
+        c = self._ctx
+        X, P = batch_predict(self.x[None], self.P[None], tau_s, c.spread_scale_m_s, c.process_noise, c.map_bounds_m)
+        return X[0], P[0]
 
     def innovation_cov_at(self, tau_s: float, scout_pose=None) -> np.ndarray:
         """Predicted innovation covariance ``H P(tau) H^T + Gamma`` (5x5) for the literal-trace TEB.

@@ -23,6 +23,9 @@ One cycle (:meth:`FirespotTracker.update`):
    removed as useless;
 5. all tracks are predicted to the cycle time ``t_s``.
 
+With ``map_bounds_m`` (from the scenario's map) the map edge is a fire break, as in the world
+model: a track whose mean reaches it stops there (:func:`estimators.process.batch_predict`).
+
 A tentative track becomes confirmed after ``confirm_hits`` detections. Ids are never reused.
 """
 
@@ -39,7 +42,7 @@ from scipy.special import ndtr
 from scipy.stats import chi2
 
 from .measurement import DIM_Z, Detection, MeasurementNoise, initial_state_from_detection, wrap_angle
-from .process import DIM_X, ProcessNoise, batch_predict, batch_velocity_and_jacobian
+from .process import DIM_X, ProcessNoise, batch_predict, batch_velocity_and_jacobian, edge_time
 from .track import Track, TrackContext
 
 __all__ = ["TrackerConfig", "FirespotTracker", "batch_innovation", "batch_update"]
@@ -64,6 +67,7 @@ class TrackerConfig:
     miss_limit_confirmed: int = 3
     intensity_time_constant_s: float = 30.0
     max_lag_s: float = 1.0
+    map_bounds_m: tuple | None = None  # (width, height); None: an unbounded plane
     removed_history: int = 1000
 
     @classmethod
@@ -73,7 +77,7 @@ class TrackerConfig:
             spread_scale_m_s=scenario.fire.spread_scale_m_s, process_noise=ProcessNoise.from_scenario(scenario),
             measurement_noise=MeasurementNoise.from_scenario(scenario), gate_probability=e.gate_probability,
             confirm_hits=e.confirm_hits, max_position_std_m=e.max_position_std_m, default_altitude_m=s.altitude_m,
-            camera_half_angle_deg=s.camera_half_angle_deg,
+            camera_half_angle_deg=s.camera_half_angle_deg, map_bounds_m=(scenario.map.width_m, scenario.map.height_m),
         )
         kw.update(overrides)
         return cls(**kw)
@@ -126,7 +130,7 @@ class FirespotTracker:
             TrackerConfig.from_scenario(scenario_or_config)
         self.cfg = cfg
         self._ctx = TrackContext(0.0, cfg.spread_scale_m_s, cfg.process_noise, cfg.measurement_noise,
-                                 cfg.default_altitude_m)
+                                 cfg.default_altitude_m, cfg.map_bounds_m)
         self._tracks: list[Track] = []
         self._by_id: dict[int, Track] = {}
         self._X = np.zeros((0, DIM_X))
@@ -157,7 +161,10 @@ class FirespotTracker:
 
     def tracks_payload(self) -> dict:
         """The TRACKS payload of mission/topics.py at the tracker's time."""
-        V = batch_velocity_and_jacobian(self._X, self.cfg.spread_scale_m_s)[0] if self._tracks else []
+        V = []
+        if self._tracks:
+            V = batch_velocity_and_jacobian(self._X, self.cfg.spread_scale_m_s)[0]
+            V[edge_time(self._X[:, :2], V, self.cfg.map_bounds_m) <= 0.0] = 0.0
         return {"t": float(self.t_s), "tracks": [t.to_dict(v) for t, v in zip(self._tracks, V)]}
 
     # ------------------------------------------------------------------ time
@@ -167,7 +174,8 @@ class FirespotTracker:
         if dt <= 0.0:
             return
         if self._tracks:
-            Xn, Pn = batch_predict(self._X, self._P, dt, self.cfg.spread_scale_m_s, self.cfg.process_noise)
+            Xn, Pn = batch_predict(self._X, self._P, dt, self.cfg.spread_scale_m_s, self.cfg.process_noise,
+                                   self.cfg.map_bounds_m)
             self._X[:] = Xn  # in place: the tracks' views see it
             self._P[:] = Pn
         self._ctx.t_s = float(t_s)

@@ -47,21 +47,31 @@ class Fires:
         return [self.worlds[wi].spot(sid) for wi, sid in self.picks]
 
 
-def world_fires(n_runs: int, horizon_s: float) -> Fires:
-    n_terr = SCENARIO.map.n_terrains
+def world_fires(n_runs: int, horizon_s: float, scenario=SCENARIO, stop_after_s: float | None = None) -> Fires:
+    """Spots alive at ``horizon_s`` and still moving then; or, with ``stop_after_s``, spots that
+    reach the map edge (the world's fire break) between ``stop_after_s`` and ``horizon_s``."""
+    n_terr = scenario.map.n_terrains
     valid = []
     for terr in range(n_terr):
-        probe = FireWorld(SCENARIO, seed=terr)
+        probe = FireWorld(scenario, seed=terr)
         v0 = {sid: probe.spot(sid) for sid in probe.alive_ids()}
+        moving0 = set(v0)
+        if stop_after_s is not None:
+            probe.advance_to(stop_after_s)
+            moving0 = {sid for sid in probe.alive_ids() if probe.spot(sid).vx_m_s == v0[sid].vx_m_s}
         probe.advance_to(horizon_s)
         alive = set(probe.alive_ids())
-        # still burning and not stopped at the map edge (the world's fire break) at the horizon
-        valid.append([sid for sid, s in v0.items() if sid in alive and probe.spot(sid).vx_m_s == s.vx_m_s])
-    worlds = [FireWorld(SCENARIO, seed=terr) for terr in range(n_terr)]
-    picks = []
-    for r in range(n_runs):
-        terr = r % n_terr
-        picks.append((terr, valid[terr][(r // n_terr) % len(valid[terr])]))
+        moving = {sid for sid in alive if probe.spot(sid).vx_m_s == v0[sid].vx_m_s}
+        if stop_after_s is None:
+            valid.append(sorted(moving))
+        else:
+            valid.append(sorted((moving0 & alive) - moving))
+    worlds = [FireWorld(scenario, seed=terr) for terr in range(n_terr)]
+    if stop_after_s is None:
+        picks = [(r % n_terr, valid[r % n_terr][(r // n_terr) % len(valid[r % n_terr])]) for r in range(n_runs)]
+    else:  # few spots qualify: cycle through all of them
+        pool = [(terr, sid) for terr in range(n_terr) for sid in valid[terr]]
+        picks = [pool[r % len(pool)] for r in range(n_runs)]
     return Fires(worlds, picks)
 
 
@@ -109,14 +119,15 @@ class NoisyFires:
 
 
 def run_mc(n_runs: int, n_obs: int, dt_s: float, qn: ProcessNoise, seed: int = 0, hover: bool = False,
-           horizon_s: float | None = None, altitude_m=(40.0, 80.0), truth_noise: ProcessNoise | None = None
-           ) -> MCResult:
+           horizon_s: float | None = None, altitude_m=(40.0, 80.0), truth_noise: ProcessNoise | None = None,
+           scenario=SCENARIO, stop_after_s: float | None = None) -> MCResult:
     """``n_obs`` detections per run, ``dt_s`` apart; the scout circles near the fire (or hovers).
 
     Truth: world-model fires, or with ``truth_noise`` fires that start as world-model fires and
     then follow the stochastic model with those intensities.
     """
-    fires = world_fires(n_runs, horizon_s if horizon_s is not None else n_obs * dt_s)
+    fires = world_fires(n_runs, horizon_s if horizon_s is not None else n_obs * dt_s, scenario, stop_after_s)
+    k_scale = scenario.fire.spread_scale_m_s
     if truth_noise is not None:
         fires = NoisyFires(fires.truth(0.0), truth_noise, seed)
     rngs = [np.random.default_rng([seed, r]) for r in range(n_runs)]
@@ -140,7 +151,7 @@ def run_mc(n_runs: int, n_obs: int, dt_s: float, qn: ProcessNoise, seed: int = 0
             X = np.array([a for a, _ in init])
             P = np.array([b for _, b in init])
         else:
-            X, P = batch_predict(X, P, dt_s, K, qn)
+            X, P = batch_predict(X, P, dt_s, k_scale, qn)
             Z, pz, Rm = _det_arrays(dets)
             y, S, H = batch_innovation(X, P, Z, pz, Rm)
             nis.append(np.einsum("ri,ri->r", y, np.linalg.solve(S, y[:, :, None])[:, :, 0]))

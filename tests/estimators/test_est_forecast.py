@@ -19,10 +19,11 @@ QD = ProcessNoise.from_scenario(SCENARIO)
 QBIG = ProcessNoise(0.05, 1e-3, 2e-3, 1e-4)
 
 
-def _tracked(seed=0, n=12, qn=QBIG, alt=50.0):
+def _tracked(seed=0, n=12, qn=QBIG, alt=50.0, bounds=None):
     """A tracker with one confirmed track observed from a circling scout, plus the filterpy EKF twin."""
     rng = np.random.default_rng(seed)
-    cfg = TrackerConfig(spread_scale_m_s=K, process_noise=qn, measurement_noise=NOISE, max_position_std_m=1e6)
+    cfg = TrackerConfig(spread_scale_m_s=K, process_noise=qn, measurement_noise=NOISE, max_position_std_m=1e6,
+                        map_bounds_m=bounds)
     tracker = FirespotTracker(cfg)
     ekf = None
     for k in range(n):
@@ -172,3 +173,42 @@ def test_theorem2_does_not_hold_for_the_covariance_drop():
     print("position-trace drop at latency 10/120/600 s:", np.round(drops, 4))
     assert drops[0] < drops[1] < drops[2]
     assert drops[2] > 1.5 * drops[0]
+
+
+# ---- the map edge is a fire break (world model): bounded prediction ------------------------
+def test_bounded_forecast_equals_step_by_step_across_the_edge():
+    """A track heading east for the map edge at x = 425 m: closed form == tracker predict in 1, 7
+    and 300 steps, and the mean stops on the edge."""
+    for n_steps in (1, 7, 300):
+        tracker, tr, _ = _tracked(seed=5, bounds=(425.0, 1000.0))
+        t0, tau = tracker.t_s, 2000.0
+        assert tr.velocity_m_s[0] > 0 and tr.position_m[0] + tau * tr.velocity_m_s[0] > 425.0
+        mean, cov = tr.position_at(tau), tr.position_cov_at(tau)
+        x_f, P_f = tr.state_at(tau)
+        for k in range(1, n_steps + 1):
+            tracker.predict_to(t0 + tau * k / n_steps)
+        np.testing.assert_allclose(tr.x[:2], mean, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(tr.P[:2, :2], cov, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(tr.x, x_f, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(tr.P, P_f, rtol=0, atol=1e-9)
+        assert abs(tr.x[0] - 425.0) < 1e-9 and np.all(tr.velocity_m_s == 0.0)
+        assert tracker.tracks_payload()["tracks"][0]["ve_m_s"] == 0.0
+
+
+def test_bounded_forecast_covers_fires_that_stop_at_the_edge():
+    """World fires (6x faster) that reach the map edge during the 300 s horizon: the bounded
+    forecast keeps them; the unbounded one sends them off the map."""
+    sc = SCENARIO.replace(**{"fire.spread_scale_m_s": 0.1, "fire.spotting_rate_per_s": 0.0})
+    res = run_mc(2000, 15, 2.0, ZERO_Q, seed=31, horizon_s=328.0, scenario=sc, stop_after_s=28.0)
+    truth = res.fires.truth(328.0)
+    out = {}
+    for name, bounds in (("unbounded", None), ("bounded", (sc.map.width_m, sc.map.height_m))):
+        Xf, Pf = batch_predict(res.X, res.P, 300.0, 0.1, ZERO_Q, bounds)
+        e = Xf[:, :2] - truth[:, :2]
+        d2 = np.einsum("ri,ri->r", e, np.linalg.solve(Pf[:, :2, :2] + 1e-9 * np.eye(2), e[:, :, None])[:, :, 0])
+        out[name] = (float(np.sqrt((e**2).sum(1).mean())), float(np.mean(d2 <= chi2.ppf(0.95, 2))))
+    print("edge fires, tau 300 s: RMSE m / 95%-ellipse coverage", out)
+    assert out["bounded"][0] < 0.05 * out["unbounded"][0]
+    assert out["unbounded"][1] < 0.2
+    # the switch happens at the *estimated* stop time, so coverage is a little below 95% with Q = 0
+    assert out["bounded"][1] >= 0.88
