@@ -42,7 +42,8 @@ def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m mission.analyze", description=__doc__.split("\n\n")[1])
     ap.add_argument("run", nargs="?", help="run directory logs/<run-id>/ (or its .mcap file)")
     ap.add_argument("--compare", nargs="+", metavar="RUN", help="compare these runs side by side")
-    ap.add_argument("--out", type=Path, help="output directory (default <run-dir>/report, or ./compare-report)")
+    ap.add_argument("--out", type=Path,
+                    help="output directory (default <run-dir>/report; for --compare <logs>/compare-A-vs-B)")
     ap.add_argument("--csv", action="store_true", help="also export vehicle states, tracks, decisions, tasks as CSV")
     ap.add_argument("--no-progress", action="store_true", help="never show a progress bar")
     return ap
@@ -70,7 +71,8 @@ def main(argv: list[str] | None = None) -> int:
                 out = args.out or logs[0].run_dir / "report"
                 rep = build_report(logs[0], out, csv=args.csv, step=step_cb)
             else:
-                out = args.out or Path("compare-report")
+                names = "-vs-".join(log.mcap_path.stem for log in logs)
+                out = args.out or logs[0].run_dir.parent / f"compare-{names}"[:200]
                 rep = build_comparison(logs, out, step=step_cb)
     except LogError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -60,7 +60,8 @@ def map_figure(log: RunLog, truth: TruthIndex, path: Path) -> Path:
     pts = [(t, f["e_m"], f["n_m"]) for t, s in truth.snaps for f in s.get("fires", [])]
     if pts:
         a = np.array(pts)
-        sca = ax.scatter(a[:, 1], a[:, 2], c=a[:, 0], cmap="autumn_r", s=14, marker="o", label="fire truth")
+        sca = ax.scatter(a[:, 1], a[:, 2], c=a[:, 0], cmap="autumn_r", s=14, marker="o", label="fire truth",
+                         zorder=3, edgecolors="none")
         fig.colorbar(sca, ax=ax, label="sim time (s)", shrink=0.7)
     for sysid, recs in log.vehicle_states().items():
         xy = np.array([[s["e_m"], s["n_m"]] for _, s in recs])

@@ -17,7 +17,7 @@ from mcap.reader import make_reader
 
 from mission import topics
 from mission.analyze.synthlog import write_synthetic_run
-from mission.replay import ReplaySample, main, replay, zenoh_key_of_topic
+from mission.replay import ReplaySample, load_samples, main, replay, zenoh_key_of_topic
 
 REPO = Path(__file__).resolve().parents[2]
 SPEEDUP = 10.0
@@ -117,3 +117,12 @@ def test_missing_log_is_a_clear_error(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.startswith("error: ") and "no such file" in err
     assert main([str(tmp_path), "--speedup", "-1"]) == 2
+
+
+def test_truncated_log_replays_the_part_that_exists(run, tmp_path):
+    full, _ = load_samples(run.run_dir)
+    data = run.mcap_path.read_bytes()
+    (tmp_path / "cut.mcap").write_bytes(data[: len(data) * 2 // 3])
+    part, scan = load_samples(tmp_path / "cut.mcap")
+    assert scan.status.truncated and 0 < len(part) < len(full)
+    assert set(part) <= set(full) and part[-1].t_s < full[-1].t_s
