@@ -181,6 +181,10 @@ def test_mavsdk_telemetry_mission_arm_takeoff(tmp_path):
         for (la, lo), it in zip(wps[1:], got[1:]):
             assert it.latitude_deg == pytest.approx(la, abs=1e-7) and it.longitude_deg == pytest.approx(lo, abs=1e-7)
             assert it.relative_altitude_m == pytest.approx(20.0)
+        raw = obs.download_mission(1)  # the vehicle holds it, not just MAVSDK (plus DO_CHANGE_SPEED items)
+        assert sum(it.command == mav.MAV_CMD_NAV_WAYPOINT for it in raw) == len(wps)
+        mis.clear_mission()  # on ArduPilot this uploads a mission of one item (home)
+        assert len(obs.download_mission(1)) == 1
         act.set_takeoff_altitude(12.0)
         act.arm()
         act.takeoff()
