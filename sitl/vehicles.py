@@ -58,6 +58,7 @@ class _JSBSimVehicle:
         self._sub = max(1, int(round(rate / scenario.sim.autopilot_rate_hz)))
         self._dt_ap = self._sub / rate
         self._frame = 0
+        self._state_frame = -1  # frame at which self.s was last read from JSBSim
         self._crashed = False
         self._battery_fs = False  # critical-battery failsafe has fired
         self._frozen = False  # skip JSBSim while resting disarmed on the ground
@@ -132,8 +133,9 @@ class _JSBSimVehicle:
         """Refresh ``self.s`` from JSBSim; a crashed vehicle keeps its last good state (so nothing
         downstream, MAVLink or Foxglove, ever sees a NaN)."""
         s = self.s
-        if self._crashed:
-            return s
+        if self._crashed or self._state_frame == self._frame:
+            return s  # crashed, or already read at this frame (step_to ends where the next tick starts)
+        self._state_frame = self._frame
         raw = [g() for g in self._getters]
         if not math.isfinite(sum(raw)):  # a NaN or an infinity anywhere makes the sum non-finite
             self._crash("Crash: state lost")
