@@ -269,3 +269,30 @@ def test_unencodable_vehicle_state_costs_messages_not_the_loop():
     finally:
         ep.close()
         cl.close()
+
+
+def _sim_rate(cl, msg_type: str, src: int, wall_s: float = 1.0) -> float:
+    """Messages per *sim* second, from their own time_boot_ms."""
+    cl.recv(msg_type, 1.0, src=src)
+    times = []
+    t_end = time.monotonic() + wall_s
+    while time.monotonic() < t_end:
+        m = cl.recv(msg_type, 0.5, src=src)
+        if m is not None:
+            times.append(m.time_boot_ms)
+    return (len(times) - 1) / ((times[-1] - times[0]) / 1000.0)
+
+
+def test_request_data_stream_sets_group_rates(sitl):
+    runner, cl = sitl
+    assert cl.wait_heartbeat(1)
+    assert 3.0 < _sim_rate(cl, "GLOBAL_POSITION_INT", 1) < 5.0  # ArduPilot-like default, 4 Hz
+    cl.conn.mav.request_data_stream_send(1, 1, mav.MAV_DATA_STREAM_POSITION, 10, 1)
+    assert 8.0 < _sim_rate(cl, "GLOBAL_POSITION_INT", 1) < 12.0
+    assert 3.0 < _sim_rate(cl, "ATTITUDE", 1) < 5.0  # another group is untouched
+    cl.conn.mav.request_data_stream_send(1, 1, mav.MAV_DATA_STREAM_ALL, 0, 0)  # stop every stream
+    time.sleep(0.3)
+    while cl.conn.recv_match(blocking=False):
+        pass
+    assert cl.recv(["GLOBAL_POSITION_INT", "ATTITUDE", "SYS_STATUS"], 1.0, src=1) is None
+    assert cl.wait_heartbeat(1, timeout=2.0) is not None  # HEARTBEAT is not a stream
