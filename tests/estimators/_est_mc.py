@@ -61,7 +61,7 @@ def world_fires(n_runs: int, horizon_s: float, scenario=SCENARIO, stop_after_s: 
             moving0 = {sid for sid in probe.alive_ids() if probe.spot(sid).vx_m_s == v0[sid].vx_m_s}
         probe.advance_to(horizon_s)
         alive = set(probe.alive_ids())
-        moving = {sid for sid in alive if probe.spot(sid).vx_m_s == v0[sid].vx_m_s}
+        moving = {sid for sid in alive & set(v0) if probe.spot(sid).vx_m_s == v0[sid].vx_m_s}
         if stop_after_s is None:
             valid.append(sorted(moving))
         else:
