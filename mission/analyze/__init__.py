@@ -1,3 +1,11 @@
-"""Offline analysis of recorded missions: ``python -m mission.analyze logs/<run-id>/``."""
+"""Offline analysis of recorded missions: ``python -m mission.analyze logs/<run-id>/`` (docs/ANALYSIS.md).
 
-__all__: list[str] = []
+``metrics`` recomputes the mission figures from the raw log messages, ``figures`` draws them,
+``report`` writes the Markdown report / comparison / CSV tables, ``synthlog`` writes a scripted
+mission log over a real fire world (tests, benchmark). The log reader is :mod:`mission.logread`.
+"""
+
+from mission.analyze.metrics import compute_metrics
+from mission.analyze.report import build_comparison, build_report, write_csv
+
+__all__ = ["compute_metrics", "build_report", "build_comparison", "write_csv"]

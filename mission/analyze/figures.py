@@ -190,7 +190,13 @@ def service_figure(log: RunLog, path: Path) -> Path:
     ax1.set_title("Service-time bound coverage")
     tebs = [float(v) for r in rows for v in r["teb"] if v is not None]
     if tebs:
-        ax2.hist(tebs, bins=min(max(len(tebs) // 2, 5), 30), color="tab:blue", alpha=0.8)
+        n_bins = min(max(len(tebs) // 2, 5), 30)
+        lo, hi = min(tebs), max(tebs)
+        if lo > 0 and hi / lo > 100:  # TEB spans decades (a fresh track vs a well-observed one)
+            ax2.hist(tebs, bins=np.geomspace(lo, hi * 1.001, n_bins + 1), color="tab:blue", alpha=0.8)
+            ax2.set_xscale("log")
+        else:
+            ax2.hist(tebs, bins=n_bins, color="tab:blue", alpha=0.8)
         if log.scenario is not None:
             ax2.axvline(log.scenario.mission.teb_radius_m ** 2, color="r", ls="--", label="E = radius^2")
             ax2.legend(fontsize=8)
