@@ -4,6 +4,14 @@
 ``sitl/mavlink_vehicle.py`` speaks MAVLink for any object satisfying it; the lockstep runner
 steps both. Nothing here knows MAVLink framing: commands and mission items use MAVLink's
 numbers (MAV_CMD, MAV_FRAME, MAV_RESULT, ArduPilot custom modes) as plain ints and floats.
+
+Optional members (not in the Protocol, so older vehicles still satisfy it; the endpoint uses
+them when present):
+
+* ``home_enu_m`` -- ``(e, n[, u])`` of the vehicle's home (item 0 of a mission download, and
+  HOME_POSITION); without it the endpoint takes ``ap.home`` or the start position on the ground.
+* ``do_set_servo(channel, pwm) -> int`` -- COMMAND_LONG DO_SET_SERVO outside a mission (a
+  tanker's immediate release); without it the command is answered UNSUPPORTED.
 """
 
 from __future__ import annotations
