@@ -164,9 +164,10 @@ def main(argv: list[str] | None = None) -> int:
 def _run_with_progress(samples, put, speedup: float, show: bool) -> ReplayStats:
     if not show:
         return replay(samples, put, speedup)
+    from rich.console import Console
     from rich.progress import Progress
 
-    with Progress(transient=True) as prog:
+    with Progress(console=Console(stderr=True), transient=True) as prog:
         task = prog.add_task("replaying", total=len(samples))
         return replay(samples, put, speedup, on_sample=lambda i: prog.update(task, completed=i + 1))
 

@@ -23,10 +23,11 @@ def _progress(enabled: bool):
     if not enabled:
         yield (None, None)
         return
+    from rich.console import Console
     from rich.progress import BarColumn, DownloadColumn, Progress, TextColumn, TimeRemainingColumn
 
     with Progress(TextColumn("{task.description}"), BarColumn(), DownloadColumn(), TimeRemainingColumn(),
-                  transient=True) as prog:
+                  console=Console(stderr=True), transient=True) as prog:
         task = prog.add_task("reading log", total=None)
 
         def read_cb(done: int, total: int) -> None:

@@ -477,3 +477,13 @@ def test_cli_subprocess_error_and_success(run, tmp_path):
     assert ok.returncode == 0, ok.stderr
     assert "truncated" in ok.stderr and "wrote" in ok.stdout
     assert "\x1b[" not in ok.stderr  # not a TTY: no progress bar escape codes
+
+
+@pytest.mark.skipif(shutil.which("script") is None, reason="needs util-linux `script` for a pseudo-terminal")
+def test_progress_bar_on_a_terminal(run, tmp_path):
+    """On a TTY the long steps show a rich progress bar (on stderr, so stdout stays parseable)."""
+    cmd = f"{sys.executable} -m mission.analyze {run.run_dir} --out {tmp_path / 'r'}"
+    typescript = tmp_path / "typescript"
+    proc = subprocess.run(["script", "-qec", cmd, str(typescript)], cwd=REPO, capture_output=True, timeout=120)
+    assert proc.returncode == 0
+    assert b"\x1b[" in typescript.read_bytes() and (tmp_path / "r" / "report.md").is_file()
