@@ -162,12 +162,13 @@ def test_mission_upload_download_clear_set_current(sitl):
 
 
 def test_mission_upload_through_lossy_relay():
-    """20 % of datagrams dropped both ways: the upload still completes (vehicle and client retry)."""
+    """20 % of datagrams dropped both ways: the upload still completes (vehicle and client retry).
+    With the real JSBSim team: this is the claim the ground station relies on."""
     sc = load_scenario("test")
     client_port = free_port()
     relay = LossyRelay(client_port, p_drop=0.2, seed=3)
     cfg = RunnerConfig(speedup=4.0, out_addrs=(("127.0.0.1", relay.port),), base_port=0, zenoh=False)
-    runner = SitlRunner(sc, cfg, vehicles=_team(sc))
+    runner = SitlRunner(sc, cfg)  # sitl.vehicles.make_team: F450 scout + C130 tanker
     cl = Client(client_port)
     try:
         with SitlThread(runner):
@@ -176,7 +177,9 @@ def test_mission_upload_through_lossy_relay():
             assert cl.upload_mission(1, items, timeout=60) == mav.MAV_MISSION_ACCEPTED
             got = cl.download_mission(1, timeout=60)
             _same_items(items, got)
-            assert runner.vehicles[0]._mission[-1].x == items[-1].x  # the autopilot has it too
+            assert runner.endpoints[0].mission[-1].x == items[-1].x
+            assert cl.param_set(1, "WPNAV_SPEED", 750.0, tries=10).param_value == 750.0
+            assert runner.vehicles[0].params["WPNAV_SPEED"] == 750.0  # reached the autopilot
     finally:
         cl.close()
         relay.close()
