@@ -78,6 +78,8 @@ class TrackerConfig:
             measurement_noise=MeasurementNoise.from_scenario(scenario), gate_probability=e.gate_probability,
             confirm_hits=e.confirm_hits, max_position_std_m=e.max_position_std_m, default_altitude_m=s.altitude_m,
             camera_half_angle_deg=s.camera_half_angle_deg, map_bounds_m=(scenario.map.width_m, scenario.map.height_m),
+            merge_probability=e.merge_probability, miss_limit_tentative=e.miss_limit_tentative,
+            miss_limit_confirmed=e.miss_limit_confirmed, max_lag_s=e.max_lag_s,
         )
         kw.update(overrides)
         return cls(**kw)

@@ -147,6 +147,10 @@ class EstimatorConfig:
     gate_probability: float = _f(0.997, 0.5, 0.999999, doc="association gate (chi-square quantile)")
     confirm_hits: int = _f(3, 1, 1000, doc="detections before a track is confirmed")
     max_position_std_m: float = _f(200.0, 0.1, 1e6, doc="a track beyond this is dropped")
+    merge_probability: float = _f(0.9, 0.5, 0.999999, doc="duplicate tracks closer than this quantile merge")
+    miss_limit_tentative: int = _f(2, 1, 1000, doc="in-view misses that remove a tentative track")
+    miss_limit_confirmed: int = _f(3, 1, 1000, doc="in-view misses that declare a confirmed fire out")
+    max_lag_s: float = _f(1.0, 0.0, 60.0, doc="detections up to this late are still used")
 
 
 @dataclass(frozen=True)
