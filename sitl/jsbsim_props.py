@@ -11,7 +11,8 @@ Two bundled models are used as they ship, with one derived copy:
   and ``fcs/throttle-cmd-norm`` is the collective. One change: the IMU, barometer and GPS
   sensor systems are left out (our autopilot reads the true state, and they cost ~20 % of the
   model's frame time), so the yaw-rate loop reads ``velocities/r-rad_sec`` instead of the IMU
-  gyro -- the alternative the model's own FlightControl.xml carries commented out.
+  gyro -- the alternative the model's own FlightControl.xml carries commented out; its header
+  says format version 3.0 and is set to the 2.0 JSBSim reads (JSBSim logs an error otherwise).
 * ``C130`` (the tanker): a copy written at run time into a cache directory with two changes,
   (1) the T56 turbine engines drive JSBSim's ``direct`` thruster instead of ``t56_prop``
   (a turbine engine hands thrust in lbf to its thruster; a propeller thruster reads that as
@@ -19,14 +20,18 @@ Two bundled models are used as they ship, with one derived copy:
   (2) ``n_loads`` retardant point masses at the CG (``inertia/pointmass-weight-lbs[i]``), so a
   drop changes mass without changing trim.
 
-JSBSim prints its banner, version warnings and "Failed to tie property" lines from C++ on
-stdout; :func:`quiet_stdio` silences file descriptors 1 and 2 while a model loads.
+JSBSim 1.3 routes its messages (banner, "incompatible CFG file" version warnings, ...) through a
+per-thread logger whose default prints with Python's ``print``; :func:`load_fdm` installs
+:class:`QuietLogger`, which drops everything below ERROR and hands errors to Python ``logging``
+(logger ``sitl.jsbsim``). A few lines ("Failed to tie property") still come from C++ on fd 1/2,
+so :func:`quiet_stdio` also silences those file descriptors while a model loads.
 """
 
 from __future__ import annotations
 
 import contextlib
 import hashlib
+import logging
 import math
 import os
 import sys
@@ -122,10 +127,60 @@ def quiet_stdio():
                 pass
         yield
     finally:
+        _flush_c_stdio()  # JSBSim's std::cout is buffered: empty it while it still goes to /dev/null
         for fd, copy in saved:
             os.dup2(copy, fd)
             os.close(copy)
         os.close(devnull)
+
+
+_QUIET_LOGGER_CLS = None
+_log = logging.getLogger("sitl.jsbsim")
+
+
+def _quiet_logger():
+    """A JSBSim logger that keeps only ERROR/FATAL records and sends them to ``logging``."""
+    global _QUIET_LOGGER_CLS
+    import jsbsim
+
+    if _QUIET_LOGGER_CLS is None:
+
+        class QuietLogger(jsbsim.FGLogger):
+            def __init__(self):
+                super().__init__()
+                self._level = 0
+                self._parts: list[str] = []
+
+            def set_level(self, level) -> None:
+                self._level = int(level)
+                self._parts = []
+
+            def file_location(self, filename: str, line: int) -> None:
+                pass
+
+            def message(self, message: str) -> None:
+                if 4 <= self._level <= 5:  # ERROR, FATAL (STDOUT = 6 is console chatter)
+                    self._parts.append(message)
+
+            def format(self, format) -> None:
+                pass
+
+            def flush(self) -> None:
+                if self._parts:
+                    _log.error("JSBSim: %s", "".join(self._parts).strip())
+                    self._parts = []
+
+        _QUIET_LOGGER_CLS = QuietLogger
+    return _QUIET_LOGGER_CLS()
+
+
+def _flush_c_stdio() -> None:
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):  # pragma: no cover - no libc symbols (e.g. Windows)
+        pass
 
 
 def jsbsim_root() -> Path:
@@ -179,7 +234,9 @@ def scout_model_dir() -> Path:
         raise RuntimeError("the bundled F450 model is not the one sitl.jsbsim_props knows how to adapt")
     for sensor in ("SensorImu", "SensorBaro", "SensorGps"):
         main = main.replace(f'<system file="{sensor}.xml"/>', "")
-    files["F450.xml"] = main
+    # The file says version="3.0"; JSBSim 1.3 reads format 2.0 and logs an "INCOMPATIBLE CFG FILE"
+    # error for anything else, although the content is plain 2.0.
+    files["F450.xml"] = main.replace('version="3.0"', 'version="2.0"', 1)
     files["FlightControl.xml"] = fcs.replace(gyro, "<input>-velocities/r-rad_sec</input>")
     return _write_model("F450", files)
 
@@ -189,6 +246,8 @@ def load_fdm(model: str, rate_hz: float, aircraft_dir: Path | None = None):
     import jsbsim
 
     root = jsbsim_root()
+    if hasattr(jsbsim, "set_logger"):  # JSBSim >= 1.3: per-thread logger
+        jsbsim.set_logger(_quiet_logger())
     with quiet_stdio():
         jsbsim.FGJSBBase().debug_lvl = 0
         fdm = jsbsim.FGFDMExec(str(root))

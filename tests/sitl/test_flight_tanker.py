@@ -204,3 +204,63 @@ def test_full_sortie_four_drops_then_rtl_and_reload(scenario):
         assert abs(fp.center_n_m - 400.0 * k) < 40.0
     _fly(v, v.t_s + 600.0, events=events, until=lambda x: x.loads_remaining == sc.tankers.capacity_drops)
     assert v.loads_remaining == sc.tankers.capacity_drops
+
+
+@pytest.mark.slow
+def test_demo_team_surveys_and_drops_on_the_demo_fires():
+    """The whole demo team for ~6 sim-minutes: scouts fly AUTO lawnmower legs over the map while
+    each tanker makes one drop run over a live fire; the world takes the drops."""
+    from sitl.autopilot import release_point
+    from sitl.vehicle_api import CopterMode
+
+    sc = load_scenario("demo")
+    frame = LocalFrame.from_site(sc.site)
+    world = FireWorld(sc)
+    team = make_team(sc)
+    scouts = [v for v in team if v.kind == "scout"]
+    tankers = [v for v in team if v.kind == "tanker"]
+    alt = sc.scouts.altitude_m
+    legs = {}
+    for i, v in enumerate(scouts):  # three strips, 200 m apart
+        e0 = 100.0 + 200.0 * i
+        pts = [(e0, 50.0), (e0, 550.0), (e0 + 100.0, 550.0), (e0 + 100.0, 50.0)]
+        legs[v.sysid] = pts
+        items = [_wp(frame, 0, 16, 1.0, 1.0, 0.0), _wp(frame, 1, 22, alt=alt)]
+        items += [_wp(frame, 2 + k, 16, e, n, alt) for k, (e, n) in enumerate(pts)]
+        items.append(_wp(frame, 2 + len(pts), 20))
+        v.set_mission(items)
+        v.set_mode(CopterMode.AUTO)
+        v.arm(True)
+    targets = world.alive_ids()[:2]
+    v0, h = sc.tankers.cruise_speed_m_s, sc.tankers.altitude_m
+    for tk, sid in zip(tankers, targets):
+        sp = world.spot(sid)
+        # east-bound run along the target's row: the tankers come from the airbase in the west
+        rel_e, rel_n = release_point(sp.x_m, sp.y_m, math.pi / 2, v0, h)
+        items = [_wp(frame, 0, 16, sc.site.airbase_e_m, sc.site.airbase_n_m, 0.0),
+                 _wp(frame, 1, 16, rel_e - 3000.0, rel_n, h),  # a long straight run-in
+                 _wp(frame, 2, 16, rel_e, rel_n, h, param2=10.0),
+                 _wp(frame, 3, 183, param1=DROP_SERVO_CHANNEL, param2=DROP_SERVO_PWM_RELEASE),
+                 _wp(frame, 4, 16, rel_e + 1500.0, rel_n, h)]
+        tk.set_mission(items)
+        tk.set_mode(PlaneMode.AUTO)
+    hits, tracks = [], {v.sysid: [] for v in scouts}
+    t = 0.0
+    while t < 400.0:
+        t += 0.5
+        for v in team:
+            v.step_to(t)
+        world.advance_to(t)
+        for v in team:
+            for ev in v.pop_events():
+                if ev.kind == "drop":
+                    hits.append(world.apply_drop(ev.footprint).hit_ids)
+        for v in scouts:
+            tracks[v.sysid].append(v.position_enu_m)
+    assert not any(v.crashed for v in team)
+    for v in scouts:
+        tr = np.array(tracks[v.sysid])
+        for e, n in legs[v.sysid]:
+            assert np.hypot(np.hypot(tr[:, 0] - e, tr[:, 1] - n), tr[:, 2] - alt).min() < 3.0
+        assert not v.armed  # RTL'd and landed at its launch point
+    assert len(hits) == 2 and all(hits)
