@@ -68,7 +68,7 @@ _LANDED, _IN_AIR = 1, 2
 
 #: Loop gains for the JSBSim C130 (tuned on altitude steps and loiter entries).
 _K = {"gamma_p": 0.5, "gamma_i": 0.3, "theta_p": 10.0, "theta_i": 0.3, "q_d": 4.0,
-      "roll_p": 1.5, "roll_i": 1.5, "roll_rate": 25.0}
+      "roll_p": 1.5, "roll_i": 1.5, "roll_rate": 25.0, "roll_rate_max": 0.17}
 _MODES = frozenset({PlaneMode.AUTO, PlaneMode.RTL, PlaneMode.LOITER, PlaneMode.CIRCLE, PlaneMode.GUIDED,
                     PlaneMode.FBWA})
 
@@ -328,7 +328,7 @@ class PlaneAutopilot(MissionSequencer):
         bank_max = math.radians(p["LIM_ROLL_CD"] / 100.0)
         phi_d = clip(math.atan2(a_lat, G), -bank_max, bank_max)
         e_phi = phi_d - s.roll_rad
-        rate_d = clip(_K["roll_p"] * e_phi, -0.17, 0.17)
+        rate_d = clip(_K["roll_p"] * e_phi, -_K["roll_rate_max"], _K["roll_rate_max"])
         if abs(e_phi) < 0.1:  # integrate near the target only: no wind-up during a roll-in
             self._i_roll = clip(self._i_roll + _K["roll_i"] * e_phi * dt, -0.3, 0.3)
         aileron = clip(_K["roll_rate"] * (rate_d - s.p_rad_s) + self._i_roll, -1.0, 1.0)
