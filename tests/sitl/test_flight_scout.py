@@ -160,3 +160,24 @@ def test_auto_mission_from_takeoff_to_landing(scenario):
     assert not v.armed and np.hypot(tr[-1, 1] - 80.0, tr[-1, 2] - 160.0) < 1.5
     assert [e.seq for e in events if e.kind == "item_reached"] == list(range(1, 8))
     assert v.battery_remaining_pct < 100
+
+
+def test_mission_set_current_jumps_and_yaw_behavior_0_keeps_heading(scenario):
+    frame = LocalFrame.from_site(scenario.site)
+    v = ScoutVehicle(1, scenario, (0.0, 0.0, 0.0), heading_deg=30.0)
+    assert v.set_param("WP_YAW_BEHAVIOR", 0.0)
+    pts = [(0.0, 60.0), (60.0, 60.0), (60.0, 0.0)]
+    items = [_wp(frame, 0, 16, 0.0, 0.0, 0.0), _wp(frame, 1, 22, alt=15.0)]
+    items += [_wp(frame, 2 + i, 16, e, n, 15.0) for i, (e, n) in enumerate(pts)]
+    v.set_mission(items)
+    v.set_mode(CopterMode.AUTO)
+    v.arm(True)
+    heading = []
+    tr = _fly(v, 60.0, until=lambda x: heading.append(x.heading_deg) or x.mission_current_seq == 3)
+    assert v.mission_current_seq == 3
+    assert v.set_mission_current(4) == MavResult.ACCEPTED  # skip (60, 60)
+    assert v.set_mission_current(99) == MavResult.DENIED
+    tr = np.vstack([tr, _fly(v, v.t_s + 25.0, until=lambda x: heading.append(x.heading_deg) or False)])
+    assert np.hypot(tr[:, 1] - 60.0, tr[:, 2] - 60.0).min() > 20.0
+    assert np.hypot(tr[-1, 1] - 60.0, tr[-1, 2] - 0.0) < 2.0
+    assert max(abs((h - 30.0 + 180.0) % 360.0 - 180.0) for h in heading) < 2.0

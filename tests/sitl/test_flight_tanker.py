@@ -264,3 +264,21 @@ def test_demo_team_surveys_and_drops_on_the_demo_fires():
             assert np.hypot(np.hypot(tr[:, 0] - e, tr[:, 1] - n), tr[:, 2] - alt).min() < 3.0
         assert not v.armed  # RTL'd and landed at its launch point
     assert len(hits) == 2 and all(hits)
+
+
+def test_loiter_time_item_circles_for_its_time_then_continues(scenario):
+    frame = LocalFrame.from_site(scenario.site)
+    v = TankerVehicle(2, scenario, (0.0, 0.0, 120.0), heading_deg=0.0)
+    radius = v.params["WP_LOITER_RAD"]
+    items = [_wp(frame, 0, 16, -700.0, 150.0, 0.0), _wp(frame, 1, 19, 0.0, 2000.0, 150.0, param1=60.0),
+             _wp(frame, 2, 16, 3000.0, 2000.0, 150.0)]
+    v.set_mission(items)
+    v.set_mode(PlaneMode.AUTO)
+    events = []
+    tr = _fly(v, 400.0, events=events, until=lambda x: x.mission_current_seq == 2)
+    reached = [e.t_s for e in events if e.kind == "item_reached" and e.seq == 1]
+    assert reached
+    r = np.hypot(tr[:, 1] - 0.0, tr[:, 2] - 2000.0)
+    on = tr[np.abs(r - radius) < 0.2 * radius + 20.0, 0]
+    assert reached[0] - on.min() == pytest.approx(60.0, abs=1.0)  # 60 s from reaching the circle
+    assert abs(tr[-1, 3] - 150.0) < 10.0
