@@ -32,6 +32,8 @@ __all__ = ["ScoutVehicle", "TankerVehicle", "make_team", "holding_radius_m", "SC
 #: F450 CG height above ground when resting on its gear (measured: 0.4944 ft).
 SCOUT_REST_AGL_M = 0.4944 * FT_M
 _RAD2DEG = 180.0 / math.pi
+_SCOUT_IMPACT_M_S = 4.0  # descent rate at touchdown that breaks an F450
+_SCOUT_FLIP_RAD = math.radians(75.0)  # lean held for 1 s: the copter is lost (ANGLE_MAX <= 45 deg)
 
 
 class _JSBSimVehicle:
@@ -326,6 +328,7 @@ class ScoutVehicle(_JSBSimVehicle):
         self.ap.home = (self.s.e_m, self.s.n_m)
         self._nd_cmd = [self.nodes.node(p) for p in (P.aileron, P.elevator, P.rudder, P.throttle, P.scas_engage)]
         self._frozen = True
+        self._tilt_s = 0.0
 
     def _apply(self, ap: CopterAutopilot) -> None:
         roll, pitch, yaw, coll = ap.out
@@ -337,6 +340,18 @@ class ScoutVehicle(_JSBSimVehicle):
         n_scas.set_double_value(1.0 if ap.scas else 0.0)
         # A disarmed copter resting on its gear does not move: stop integrating it (saves CPU).
         self._frozen = not ap.armed and ap.landed_state == 1 and self.s.agl_m < 0.05 and abs(self.s.vu_m_s) < 0.05
+
+    def _after_tick(self, s: NavState, dt: float) -> None:
+        # Crash check (ArduCopter's is "lean far beyond the demand for a while"): JSBSim keeps a
+        # flipped or smashed copter finite, so look at what it is doing instead.
+        if s.agl_m < 0.5 and s.vu_m_s < -_SCOUT_IMPACT_M_S:
+            self._crash(f"Crash: hit the ground at {-s.vu_m_s:.0f} m/s")
+        elif self.ap.armed and max(abs(s.roll_rad), abs(s.pitch_rad)) > _SCOUT_FLIP_RAD:
+            self._tilt_s += dt
+            if self._tilt_s > 1.0:
+                self._crash("Crash: attitude lost")
+        else:
+            self._tilt_s = 0.0
 
     def _battery_failsafe(self) -> None:
         # BATT_FS_CRT_ACT = 1 (LAND); the model keeps the motors running (no brown-out)

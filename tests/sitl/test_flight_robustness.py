@@ -43,6 +43,15 @@ def test_nan_state_marks_the_vehicle_crashed_without_raising(scenario):
     assert v.arm(True) == MavResult.FAILED
 
 
+def test_a_flipped_or_falling_scout_is_reported_crashed(scenario):
+    v = _airborne_scout(scenario, alt_m=30.0)
+    v.ap.update = lambda s: (1.0, 0.0, 0.0, 0.6)  # fault injection: full roll-rate command
+    v.ap.out = (1.0, 0.0, 0.0, 0.6)
+    v.step_to(v.t_s + 10.0)
+    assert v.crashed and any(e.text.startswith("Crash") for e in v.pop_events())
+    assert np.all(np.isfinite(v.position_enu_m))
+
+
 class _RaisingFdm:
     """Stands in for an FGFDMExec whose run() throws (what JSBSim does on some bad states)."""
 
