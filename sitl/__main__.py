@@ -15,12 +15,14 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import re
 import signal
 import sys
 
 __all__ = ["main", "build_parser"]
 
 log = logging.getLogger("sitl")
+_ZENOH_EP = re.compile(r"^(tcp|udp|tls|quic)/(\[[0-9a-fA-F:]+\]|[\w.-]+):\d{1,5}$")
 
 
 def _speedup(text: str) -> float:
@@ -70,6 +72,9 @@ def _config(args, scenario):
         raise ValueError(f"--base-port {args.base_port} must be 0 or in 1024..65000")
     if args.max_sim_time is not None and not args.max_sim_time > 0:
         raise ValueError(f"--max-sim-time must be > 0, got {args.max_sim_time}")
+    for ep in (args.zenoh_connect or []) + (args.zenoh_listen or []):
+        if not _ZENOH_EP.match(ep):
+            raise ValueError(f"Zenoh endpoint {ep!r} must look like tcp/HOST:PORT")
     if args.seed is not None and args.seed < 0:
         raise ValueError(f"--seed must be >= 0, got {args.seed}")
     return RunnerConfig(

@@ -32,11 +32,22 @@ def _run(*args, timeout=60):
     (["--mavlink-out", "udp:127.0.0.1:99999"], "1..65535"),
     (["--speedup", "fast"], "--speedup"),
     (["--base-port", "80"], "--base-port"),
+    (["--zenoh-connect", "localhost7447"], "tcp/HOST:PORT"),
 ])
 def test_bad_input_one_clear_message_no_traceback(args, needle):
     r = _run(*args)
     assert r.returncode == 2
     assert needle in r.stderr and "Traceback" not in r.stderr + r.stdout
+
+
+def test_port_in_use_is_a_clear_error():
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        taken = s.getsockname()[1]
+        if not 1025 <= taken - 1 <= 65000:
+            pytest.skip("OS chose a port outside the --base-port range")
+        r = _run("--scenario", "test", "--base-port", str(taken - 1), "--no-zenoh")  # sysid 1 wants `taken`
+    assert r.returncode == 2 and "--base-port 0" in r.stderr and "Traceback" not in r.stderr
 
 
 def test_bad_scenario_field_names_the_field(tmp_path):
