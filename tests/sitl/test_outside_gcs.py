@@ -107,6 +107,9 @@ class MavproxyPrompt:
 
 
 def test_mavproxy_connects_shows_modes_lists_mission_fetches_params(tmp_path):
+    pytest.importorskip("MAVProxy")  # the optional [gcs] extra
+    if not (BIN / "mavproxy.py").exists():
+        pytest.skip("mavproxy.py is not installed next to this Python")
     p_obs, p_mp = free_port(), free_port()
     sitl = SitlProcess(tmp_path, p_obs, p_mp)
     obs = Client(p_obs)
