@@ -181,8 +181,8 @@ class MissionSequencer:
         self.items = sorted((_sanitized(it) for it in items), key=lambda it: it.seq)
         flagged = [it.seq for it in self.items if it.current]
         self.current_seq = flagged[0] if flagged and flagged[0] > 0 else (1 if len(self.items) > 1 else 0)
-        if self._active:
-            self._begin(self.current_seq)
+        if self._active:  # uploaded while running: continue on the new mission (home is never flown)
+            self._begin(max(self.current_seq, 1))
 
     def set_current(self, seq: int) -> int:
         if not 0 <= seq < max(len(self.items), 1):
@@ -190,7 +190,7 @@ class MissionSequencer:
         self.current_seq = max(seq, 1) if len(self.items) > 1 else seq
         self.emit("mission_current", seq=self.current_seq)
         if self._active:
-            self._begin(self.current_seq)
+            self._begin(max(self.current_seq, 1))
         return MavResult.ACCEPTED
 
     # -- execution

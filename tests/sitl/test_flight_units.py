@@ -129,6 +129,14 @@ def test_sequencer_skips_home_runs_do_items_in_order_and_completes():
     assert m.set_current(7) != 0 and m.set_current(2) == 0
 
 
+def test_clearing_the_mission_while_running_completes_it_without_flying_home():
+    m = _Recorder()
+    m.set_mission([_item(16, seq=0), _item(16, 5.0, 5.0, seq=1)])
+    m.mission_start()
+    m.set_mission([_item(16, seq=0)])  # MAVSDK's "clear" on ArduPilot uploads home only
+    assert m.log == [("nav", 1), ("complete", -1)]
+
+
 def test_battery_drains_as_its_integral_and_reports_time_left():
     cfg = BatteryConfig(endurance_s=1000.0, nominal_throttle=0.4, exponent=1.5)
     b = Battery(cfg)
