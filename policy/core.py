@@ -345,7 +345,7 @@ class FirefightCore:
         tr.exploited += 1
         tr.pending += 1
         self._push(t_drop, _DROP, (k, tid, pe, pn, heading))
-        self._push(max(t + t_ub, t_drop), _IDLE, (i, None, tid))
+        self._push(max(t + t_ub, t_drop) if math.isfinite(t_ub) else t_drop, _IDLE, (i, None, tid))
 
     def _detect_around(self, i: int, t: float) -> None:
         """While observing, the scout also sees unknown spots inside its FOV box."""

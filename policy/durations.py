@@ -2,11 +2,15 @@
 
 The paper (Sec. IV-D, V-D) takes the duration of an exploit from the planner's service-time
 upper bound T_UB. Everything in `policy` that needs a tanker's service time calls
-:func:`service_time_bound`. It uses ``planner.build_waypoint_list`` when the planner package
-provides it, and otherwise the closed form of Case 2 from docs/PAPER_NOTES.md: a target whose
-speed stays below its alpha-quantile ``zeta`` is intercepted by a tanker flying at ``v`` within
-``|d| / (v - zeta)``. Waiting for a busy tanker and the reload trip (fly to the airbase, reload)
-are added in front, and the result is the bound the scout waits for before it sees the outcome.
+:func:`service_time_bound` (scalar, the reference) or :func:`service_time_bounds` (the same
+formula vectorised over many fires, for the action features; a test checks they agree).
+
+The intercept part is the planner's Case 2 (``planner.bounds.case2_bounds``, Eq. 24-25 with the
+conservative closed form of Eq. 27): a tanker that waits ``w`` s (busy, or flying to the airbase
+and reloading) and then flies at ``v`` reaches a target whose speed stays below its
+alpha-quantile ``zeta`` within ``w + (|d| + zeta w) / (v - zeta)`` (the target drifts while the
+tanker waits). Without the planner package the same closed form is computed here. The tanker's
+choice is the planner's greedy rule (smallest bound). Scout travel is straight flight at cruise.
 """
 
 from __future__ import annotations
@@ -14,12 +18,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
 from scipy.stats import norm
 
 __all__ = ["TeamModel", "service_time_bound", "service_time_bounds", "choose_tanker", "exploit_duration_estimate",
            "exploit_duration_estimates", "planner_available"]
-
-import numpy as np
 
 
 @dataclass(frozen=True)
@@ -54,13 +57,14 @@ class TeamModel:
 
 
 def planner_available() -> bool:
-    """True once the planner package exports the waypoint-list builder (then it is used)."""
-    try:
-        import planner  # noqa: F401
+    """True when ``planner.bounds.case2_bounds`` exists (then it computes the scalar bound)."""
+    return _case2 is not None
 
-        return hasattr(planner, "build_waypoint_list")
-    except ImportError:
-        return False
+
+try:
+    from planner.bounds import case2_bounds as _case2
+except ImportError:  # the planner package is optional for the policy level
+    _case2 = None
 
 
 def _start(tanker, now_s: float, team: TeamModel) -> tuple[float, float, float]:
@@ -74,19 +78,26 @@ def _start(tanker, now_s: float, team: TeamModel) -> tuple[float, float, float]:
     return t0, e, n
 
 
+def _zeta(speed_m_s, speed_std_m_s, team: TeamModel):
+    """alpha-quantile of the target's speed (normal approximation of the speed estimate)."""
+    return np.maximum(speed_m_s, 0.0) + team.z_alpha * np.maximum(speed_std_m_s, 0.0)
+
+
 def service_time_bound(tanker, target_e_m: float, target_n_m: float, speed_m_s: float,
                        speed_std_m_s: float, now_s: float, team: TeamModel) -> float:
-    """T_UB (s from ``now_s``) for ``tanker`` to service one target: wait + reload + intercept.
+    """T_UB (s from ``now_s``) for ``tanker`` to service one target: wait/reload + Case-2 intercept.
 
-    Intercept bound (Case 2, conservative closed form): ``|d| / (v - zeta)`` with
-    ``zeta = speed + z_(1-alpha) * speed_std`` the target's alpha-quantile speed.
+    ``inf`` when no finite bound exists (target quantile speed >= tanker speed).
     """
     t0, e, n = _start(tanker, now_s, team)
+    wait = t0 - now_s
     d = math.hypot(target_e_m - e, target_n_m - n)
-    zeta = max(speed_m_s, 0.0) + team.z_alpha * max(speed_std_m_s, 0.0)
+    zeta = float(_zeta(speed_m_s, speed_std_m_s, team))
     v = team.tanker_speed_m_s
-    margin = max(v - zeta, 0.05 * v)  # the bound needs v > zeta; fires are far slower than tankers
-    return (t0 - now_s) + d / margin
+    if _case2 is not None:
+        b = _case2([d], [0.0], [zeta], v, t0_s=wait)
+        return math.inf if b is None else float(b[-1])
+    return wait + (d + zeta * wait) / (v - zeta) if v > zeta else math.inf
 
 
 def service_time_bounds(tankers, e_m: np.ndarray, n_m: np.ndarray, speed_m_s: np.ndarray, speed_std_m_s: np.ndarray,
@@ -97,15 +108,18 @@ def service_time_bounds(tankers, e_m: np.ndarray, n_m: np.ndarray, speed_m_s: np
     """
     best = np.full(len(e_m), np.inf)
     v = team.tanker_speed_m_s
-    zeta = np.maximum(speed_m_s, 0.0) + team.z_alpha * np.maximum(speed_std_m_s, 0.0)
-    margin = np.maximum(v - zeta, 0.05 * v)
+    zeta = _zeta(speed_m_s, speed_std_m_s, team)
+    ok = v > zeta
+    margin = np.where(ok, v - zeta, 1.0)
     for tk in tankers:
         t0 = np.maximum(now_s, tk.free_at_s)
         e, n = tk.e_m, tk.n_m
         if tk.loads_left <= 0:
             t0 = t0 + math.hypot(team.airbase_e_m - e, team.airbase_n_m - n) / v + team.reload_time_s
             e, n = team.airbase_e_m, team.airbase_n_m
-        best = np.minimum(best, (t0 - now_s) + np.hypot(e_m - e, n_m - n) / margin)
+        wait = t0 - now_s
+        b = wait + (np.hypot(e_m - e, n_m - n) + zeta * wait) / margin
+        best = np.minimum(best, np.where(ok, b, np.inf))
     return best
 
 

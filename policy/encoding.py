@@ -20,6 +20,7 @@ truth. Three parts:
 from __future__ import annotations
 
 import math
+import operator
 from dataclasses import dataclass
 
 import numpy as np
@@ -134,15 +135,17 @@ class ActionOption:
 
 
 _FIRE_COLS = ("e_m", "n_m", "intensity_kw_m", "pos_std_m", "exploited_count", "speed_m_s", "speed_std_m_s",
-              "serviced", "mine")
+              "serviced", "found_by")
+_GET = operator.attrgetter("e_m", "n_m", "intensity_kw_m", "pos_std_m", "exploited_count", "speed_m_s",
+                           "speed_std_m_s", "being_serviced", "found_by")
 
 
 def fire_arrays(inp: ObservationInput) -> dict[str, np.ndarray]:
     """The known fires as columns (one pass over the dataclasses)."""
     me = inp.agent_index
-    a = np.array([(f.e_m, f.n_m, f.intensity_kw_m, f.pos_std_m, f.exploited_count, f.speed_m_s, f.speed_std_m_s,
-                   f.being_serviced, f.found_by == me) for f in inp.fires], dtype=float).reshape(-1, len(_FIRE_COLS))
+    a = np.array([_GET(f) for f in inp.fires], dtype=float).reshape(-1, len(_FIRE_COLS))
     cols = {k: a[:, j] for j, k in enumerate(_FIRE_COLS)}
+    cols["mine"] = (a[:, -1] == me).astype(float)
     cols["cell"] = _cells(inp.map, cols["e_m"], cols["n_m"])
     return cols
 

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 from torch import nn
 
-__all__ = ["FactoredQNet", "NumpyQ", "dense_forward", "dense_input"]
+__all__ = ["FactoredQNet", "NumpyQ", "dense_forward", "dense_first_layer", "dense_input"]
 
 
 class FactoredQNet(nn.Module):
@@ -71,10 +71,15 @@ def dense_input(n_cells: int, k_maps: int, obs_index, obs_value, g, cell: int, f
     return np.concatenate([o, np.asarray(g, np.float32), a, np.asarray(f, np.float32)])
 
 
-def dense_forward(net: FactoredQNet, x: torch.Tensor) -> torch.Tensor:
-    """Plain ``relu(W x + b)`` forward with ``W`` assembled from the factored weights."""
+def dense_first_layer(net: FactoredQNet) -> torch.Tensor:
+    """The first layer's full ``(hidden1, k w h + G + w h + F)`` weight matrix of the dense network."""
     n = net.n_cells
-    w1 = torch.cat([net.obs.weight.T, net.glob.weight, net.act.weight[:n].T, net.afeat.weight], dim=1)
+    return torch.cat([net.obs.weight.T, net.glob.weight, net.act.weight[:n].T, net.afeat.weight], dim=1)
+
+
+def dense_forward(net: FactoredQNet, x: torch.Tensor, w1: torch.Tensor | None = None) -> torch.Tensor:
+    """Plain ``relu(W x + b)`` forward on dense inputs (``w1`` from :func:`dense_first_layer`)."""
+    w1 = dense_first_layer(net) if w1 is None else w1
     h1 = torch.relu(x @ w1.T + net.glob.bias)
     return net.l3(torch.relu(net.l2(h1))).squeeze(-1)
 

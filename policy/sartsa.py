@@ -51,7 +51,7 @@ class TrainConfig:
     updates_per_episode: int = 24
     replay_capacity: int = 40_000
     warmup_transitions: int = 1_000
-    target_update_interval: int = 500
+    target_update_interval: int = 50  # ~ every 2 episodes: values must propagate along ~170-step chains
     eps_start: float = 1.0
     eps_end: float = 0.05
     eps_decay_fraction: float = 0.6  # epsilon reaches eps_end after this share of the episodes

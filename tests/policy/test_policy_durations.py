@@ -3,34 +3,48 @@
 import math
 
 import numpy as np
+import pytest
 
-from policy.durations import TeamModel, service_time_bound, service_time_bounds
+from policy.durations import TeamModel, planner_available, service_time_bound, service_time_bounds
 from policy.encoding import TankerInfo
 from sitl.scenario import load_scenario
 
 TEAM = TeamModel.from_scenario(load_scenario("paper"))
 
 
-def _first_catch(d0, w, v, dt=0.01, t_max=400.0):
-    """Smallest t on a grid with |d0 + w t| <= v t (the pursuer flies straight at speed v)."""
-    t = np.arange(dt, t_max, dt)
-    gap = np.hypot(d0[0] + w[0] * t, d0[1] + w[1] * t) - v * t
+def _first_catch(d0, w, v, wait=0.0, dt=0.01, t_max=800.0):
+    """Smallest t on a grid with |d0 + w t| <= v (t - wait): the pursuer waits, then flies straight."""
+    t = np.arange(wait + dt, t_max, dt)
+    gap = np.hypot(d0[0] + w[0] * t, d0[1] + w[1] * t) - v * (t - wait)
     return float(t[np.argmax(gap <= 0)])
 
 
 def test_bound_covers_the_intercept_when_the_target_is_below_its_quantile_speed():
     rng = np.random.default_rng(5)
     for _ in range(200):
-        tk = TankerInfo(*rng.uniform(-800, 800, 2), 0.0, 3)
+        wait = rng.choice([0.0, rng.uniform(0, 300)])
+        tk = TankerInfo(*rng.uniform(-800, 800, 2), wait, 3)
         q = rng.uniform(0, 1000, 2)
-        speed, std = rng.uniform(0.0, 2.0), rng.uniform(0.0, 0.5)
+        speed, std = rng.uniform(0.0, 0.5), rng.uniform(0.0, 0.2)
         zeta = speed + TEAM.z_alpha * std
-        u = rng.uniform(0.0, zeta)  # any true speed below the alpha-quantile
+        u = rng.uniform(0.0, zeta) * 20  # a true speed below the quantile, scaled up with zeta (below)
         ang = rng.uniform(0, 2 * math.pi)
         w = np.array([u * math.sin(ang), u * math.cos(ang)])
-        bound = service_time_bound(tk, q[0], q[1], speed, std, 0.0, TEAM)
-        caught = _first_catch(q - [tk.e_m, tk.n_m], w, TEAM.tanker_speed_m_s)
+        bound = service_time_bound(tk, q[0], q[1], 20 * speed, 20 * std, 0.0, TEAM)
+        caught = _first_catch(q - [tk.e_m, tk.n_m], w, TEAM.tanker_speed_m_s, wait)
         assert caught <= bound + 0.02
+
+
+def test_scalar_bound_is_the_planners_case_2_when_available():
+    tk = TankerInfo(100.0, -40.0, 75.0, 2)
+    got = service_time_bound(tk, 500.0, 600.0, 0.3, 0.1, 20.0, TEAM)
+    zeta = 0.3 + TEAM.z_alpha * 0.1
+    wait, d = 55.0, math.hypot(400.0, 640.0)
+    assert got == pytest.approx(wait + (d + zeta * wait) / (TEAM.tanker_speed_m_s - zeta), rel=1e-12)
+    if planner_available():
+        from planner.bounds import case2_bounds
+
+        assert got == pytest.approx(float(case2_bounds([d], [0.0], [zeta], TEAM.tanker_speed_m_s, wait)[-1]))
 
 
 def test_waiting_and_reloading_add_in_front():

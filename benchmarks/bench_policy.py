@@ -1,0 +1,132 @@
+"""Policy benchmark: prediction and training seconds per episode on `paper`, factored vs dense Q.
+
+Prediction = time inside ``Policy.act`` per episode (encoding the observation + evaluating all
+l + 1 candidates), with the Q evaluation alone also shown; training = wall time per episode of
+``policy.train`` (environment, epsilon-greedy acting, replay updates). The paper's published
+times (Table II, 1x1 FOV) are 0.187 s (prediction) and 1.78 s (training) per episode.
+"""
+
+from __future__ import annotations
+
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+PAPER_PRED_S, PAPER_TRAIN_S = 0.187, 1.7816
+
+
+def _prediction(sc, n: int) -> tuple[list[float], list[float], list[float], int]:
+    from policy.api import load_policy
+    from policy.core import FirefightCore
+    from policy.sartsa import featurize
+
+    pol = load_policy("sartsa", sc)
+    core = FirefightCore(sc)
+    per_ep, q_only, walls, decisions = [], [], [], 0
+    for k in range(n):
+        core.reset(30_000_000 + k)
+        t_act = t_q = 0.0
+        w0 = time.perf_counter()
+        while not core.done:
+            inp = core.observation_input()
+            t0 = time.perf_counter()
+            f = featurize(inp, pol.team)
+            t1 = time.perf_counter()
+            q = pol._q.q_all(f.obs_index, f.obs_value, f.g, f.cells, f.f)
+            a = int(np.argmax(q))
+            t2 = time.perf_counter()
+            t_act += t2 - t0
+            t_q += t2 - t1
+            core.step(a)
+            decisions += 1
+        walls.append(time.perf_counter() - w0)
+        per_ep.append(t_act)
+        q_only.append(t_q)
+    return per_ep, q_only, walls, decisions // n
+
+
+def _training(sc, n: int) -> float:
+    from policy.sartsa import TrainConfig
+    from policy.train import train
+
+    with tempfile.TemporaryDirectory() as d:
+        cfg = TrainConfig(episodes=n, warmup_transitions=500, eval_every=0)
+        summary = train(sc, cfg, Path(d), quiet=True, checkpoint_every=10**9)
+    return summary["train_s_per_episode"]
+
+
+def _factored_vs_dense(sc, reps: int) -> tuple[float, float, float, int]:
+    from policy.api import load_policy
+    from policy.core import FirefightCore
+    from policy.encoding import K_MAPS
+    from policy.qnet import dense_first_layer, dense_forward, dense_input
+    from policy.sartsa import featurize
+
+    pol = load_policy("sartsa", sc)
+    core = FirefightCore(sc)
+    core.reset(30_000_100)
+    while len(core.tracks) < 20 and not core.done:  # a mid-episode decision with many known fires
+        core.step(0)
+    f = featurize(core.observation_input(), pol.team)
+    net, nc = pol.net, pol.net.n_cells
+    x = torch.from_numpy(np.stack([dense_input(nc, K_MAPS, f.obs_index, f.obs_value, f.g, int(c), f.f[k])
+                                   for k, c in enumerate(f.cells)]))
+    args = [torch.from_numpy(a) for a in (f.obs_index, f.obs_value, f.g, f.cells, f.f)]
+
+    def med(fn):
+        ts = []
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            fn()
+            ts.append(time.perf_counter() - t0)
+        return statistics.median(ts)
+
+    with torch.no_grad():
+        w1 = dense_first_layer(net).contiguous()  # assembled once: time only the forward itself
+        dense = med(lambda: dense_forward(net, x, w1))
+        fact_t = med(lambda: net.q_all(*args))
+        same = torch.allclose(dense_forward(net, x), net.q_all(*args), atol=1e-5)
+    fact_np = med(lambda: pol._q.q_all(f.obs_index, f.obs_value, f.g, f.cells, f.f))
+    assert same, "factored and dense Q differ"
+    return dense, fact_t, fact_np, len(f.cells)
+
+
+def run(quick: bool = False) -> str:
+    from sitl.scenario import load_scenario
+
+    torch.set_num_threads(1)
+    sc = load_scenario("paper")
+    n_pred, n_train, reps = (3, 8, 5) if quick else (20, 60, 30)
+    per_ep, q_only, walls, dec = _prediction(sc, n_pred)
+    train_s = _training(sc, n_train)
+    dense, fact_t, fact_np, n_cand = _factored_vs_dense(sc, reps)
+    p_med, q_med, w_med = statistics.median(per_ep), statistics.median(q_only), statistics.median(walls)
+    lines = [
+        "## policy",
+        "",
+        "`python -m benchmarks policy` (5 agents = 3 scouts + 2 tankers, 30 fires, 100 x 100 cells, "
+        f"~{dec} decisions per episode; medians over {n_pred} prediction episodes, training = mean over "
+        f"{n_train} episodes of `policy.train` after a 500-transition warm-up; 1 torch thread).",
+        "",
+        "| quantity | ours [s/episode] | paper [s/episode] | paper / ours | goal |",
+        "|---|---|---|---|---|",
+        f"| prediction (encode + all-candidate Q, inside `Policy.act`) | {p_med:.4f} | {PAPER_PRED_S} "
+        f"| {PAPER_PRED_S / p_med:.1f}x | <= 0.02 |",
+        f"| prediction, Q evaluation only | {q_med:.4f} | {PAPER_PRED_S} | {PAPER_PRED_S / q_med:.1f}x | <= 0.02 |",
+        f"| training (env + acting + {24} replay updates) | {train_s:.3f} | {PAPER_TRAIN_S} "
+        f"| {PAPER_TRAIN_S / train_s:.1f}x | <= 0.2 |",
+        f"| whole greedy episode wall time (env + policy) | {w_med:.3f} | - | - | - |",
+        "",
+        f"Q evaluation of all {n_cand} candidates of one decision, same weights (median of {reps}):",
+        "",
+        "| method | time [ms] | dense / method |",
+        "|---|---|---|",
+        f"| dense forward, torch (50 013-wide input per candidate, W assembled once) | {1e3 * dense:.3f} | 1.0x |",
+        f"| factored, torch (`FactoredQNet.q_all`) | {1e3 * fact_t:.3f} | {dense / fact_t:.1f}x |",
+        f"| factored, numpy (`NumpyQ.q_all`, used for acting) | {1e3 * fact_np:.3f} | {dense / fact_np:.1f}x |",
+    ]
+    return "\n".join(lines)
