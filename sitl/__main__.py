@@ -18,6 +18,7 @@ import logging
 import re
 import signal
 import sys
+import threading
 
 __all__ = ["main", "build_parser"]
 
@@ -106,17 +107,15 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     from .runner import SitlRunner
 
+    stop = threading.Event()  # signals before the loop starts (JSBSim loading) stop it too
+    signal.signal(signal.SIGINT, lambda signum, frame: stop.set())
+    signal.signal(signal.SIGTERM, lambda signum, frame: stop.set())
     try:
         runner = SitlRunner(scenario, config)
     except OSError as exc:
         print(f"error: cannot bind the vehicles' UDP ports ({exc.strerror}); try --base-port 0", file=sys.stderr)
         return 2
-
-    def _stop(signum, frame):
-        runner.stop_event.set()
-
-    signal.signal(signal.SIGINT, _stop)
-    signal.signal(signal.SIGTERM, _stop)
+    runner.stop_event = stop
 
     def _ready(r):
         if args.ready_file:
