@@ -101,7 +101,7 @@ class PlaneAutopilot(MissionSequencer):
         self.pending_drops = 0
         self._nav_cmd = 0
         self._nav_radius = 60.0
-        self._loiter_until: float | None = None
+        self._last_wp: tuple[float, float] | None = None  # previous mission waypoint (start of the leg)
         self._loiter_since: float | None = None
         self._loiter_seconds = 0.0
         self._guided_target: tuple[float, float] | None = None
@@ -213,7 +213,6 @@ class PlaneAutopilot(MissionSequencer):
             self.tgt_alt = max(tgt.alt_m, 30.0)
         cmd = item.command
         self._nav_cmd = cmd
-        self._loiter_until = None
         self._loiter_since = None
         if cmd == MavCmd.NAV_TAKEOFF:
             self.say("Takeoff: already airborne")
@@ -225,11 +224,13 @@ class PlaneAutopilot(MissionSequencer):
             self.mode = PlaneMode.RTL
             self._start_rtl()
         elif cmd == MavCmd.NAV_WAYPOINT:
-            self.leg_from = self.wp if self.loiter_center is None else (s.e_m, s.n_m)
-            self.wp = (e, n)
+            # a leg starts at the previous waypoint; the first one (or one after a loiter) here
+            self.leg_from = self._last_wp if self._last_wp is not None else (s.e_m, s.n_m)
+            self.wp = self._last_wp = (e, n)
             self.loiter_center = None
             self._nav_radius = item.param2 if item.param2 > 0.0 else self.params["WP_RADIUS"]
         else:  # LOITER_UNLIM, LOITER_TIME, LOITER_TURNS
+            self._last_wp = None
             radius = item.param3 if item.param3 != 0.0 else self.params["WP_LOITER_RAD"]
             self._loiter_at(e, n, radius, -1.0 if radius < 0 else 1.0)
             if cmd == MavCmd.NAV_LOITER_TIME:
@@ -239,6 +240,10 @@ class PlaneAutopilot(MissionSequencer):
                 self._loiter_seconds = max(item.param1, 0.0) * 2 * math.pi * self.loiter_radius / v
             else:
                 self._loiter_seconds = math.inf
+
+    def mission_start(self) -> bool:
+        self._last_wp = None
+        return super().mission_start()
 
     def _run_do(self, seq: int, item: MissionItem) -> None:
         if item.command == MavCmd.DO_SET_SERVO:

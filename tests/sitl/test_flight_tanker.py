@@ -282,3 +282,14 @@ def test_loiter_time_item_circles_for_its_time_then_continues(scenario):
     on = tr[np.abs(r - radius) < 0.2 * radius + 20.0, 0]
     assert reached[0] - on.min() == pytest.approx(60.0, abs=1.0)  # 60 s from reaching the circle
     assert abs(tr[-1, 3] - 150.0) < 10.0
+
+
+def test_auto_entered_from_wings_level_flies_its_first_leg_from_here(scenario):
+    frame = LocalFrame.from_site(scenario.site)
+    v = TankerVehicle(2, scenario, (0.0, 0.0, 120.0), heading_deg=0.0)
+    assert v.set_mode(PlaneMode.FBWA) == MavResult.ACCEPTED
+    _fly(v, 10.0)
+    v.set_mission([_wp(frame, 0, 16, -700.0, 150.0, 0.0), _wp(frame, 1, 16, 1500.0, 3000.0, 120.0)])
+    assert v.set_mode(PlaneMode.AUTO) == MavResult.ACCEPTED
+    tr = _fly(v, 200.0, until=lambda x: x.custom_mode == PlaneMode.RTL)
+    assert np.hypot(tr[:, 1] - 1500.0, tr[:, 2] - 3000.0).min() < 50.0
