@@ -42,7 +42,13 @@ from . import topics
 from .link import VehicleProxy
 from .sweep import SweepPlan
 
-__all__ = ["Actuator", "MissionCore", "ScoutTask", "TankerTask", "detection_from_message", "mission_items"]
+__all__ = ["CORE_TYPES", "Actuator", "MissionCore", "ScoutTask", "TankerTask", "detection_from_message",
+           "mission_items", "drop_run", "release_lead_m"]
+
+#: The messages the core reads; it ignores every other type (ATTITUDE, VFR_HUD, GPS_RAW_INT ...
+#: are half the traffic), so the ground station does not even queue them for it.
+CORE_TYPES = frozenset({"HEARTBEAT", "GLOBAL_POSITION_INT", "SYS_STATUS", "BATTERY_STATUS", "MISSION_CURRENT",
+                        "MISSION_ITEM_REACHED", "MISSION_ACK", "EXTENDED_SYS_STATE", "STATUSTEXT", "FIRE_DETECTION"})
 
 MAV_CMD_NAV_WAYPOINT = 16
 MAV_CMD_DO_SET_SERVO = 183
@@ -169,6 +175,7 @@ class CoreStats:
     sorties: int = 0
     drops: int = 0
     latencies_ms: list = field(default_factory=list)
+    queue_ms: list = field(default_factory=list)
     detections: int = 0
     bad_detections: int = 0
     plan_failures: int = 0
@@ -204,7 +211,7 @@ class MissionCore:
         self._exploited: dict[int, int] = {}
         self._mission_acked: dict[int, float] = {}
         self._t = 0.0
-        self._trigger_wall = 0.0
+        self._trigger_wall = self._feed_start = 0.0
         self.started = False
         self.finished = False
         self.finish_reason = ""
@@ -219,7 +226,11 @@ class MissionCore:
 
     def feed(self, sysid: int, msg, wall_t: float | None = None) -> None:
         """One vehicle message, in arrival order (``wall_t``: when it arrived, for latency)."""
-        self._trigger_wall = time.perf_counter() if wall_t is None else wall_t
+        if msg.get_type() not in CORE_TYPES:
+            return
+        now = time.perf_counter()
+        self._trigger_wall = now if wall_t is None else wall_t
+        self._feed_start = now
         view = self.views.get(sysid)
         if view is None:
             if msg.get_type() != "HEARTBEAT" or msg.type == 6:  # MAV_TYPE_GCS
@@ -398,13 +409,16 @@ class MissionCore:
             self._exploited[opt.track_id] = self._exploited.get(opt.track_id, 0) + 1
             tr = self.tracker.track(opt.track_id)
             self._fly(sid, tuple(tr.position_m), "travel", track_id=opt.track_id)
-        latency_ms = (time.perf_counter() - self._trigger_wall) * 1e3
+        t_done = time.perf_counter()
+        latency_ms = (t_done - self._trigger_wall) * 1e3
         self.stats.latencies_ms.append(latency_ms)
+        self.stats.queue_ms.append((self._feed_start - self._trigger_wall) * 1e3)
         self.sink(topics.KEY_DECISION, {
             "t": self._t, "scout": sid, "action": opt.kind, "track_id": None if opt.kind == "explore" else opt.track_id,
             "policy": getattr(self.policy, "name", "?"), "q_values": None if q is None else [float(x) for x in q],
             "n_options": len(opts), "tanker": None, "t_ub_s": None, "teb": [], "guarantee": None, "n_points": 0,
-            "cut_reason": None, "latency_ms": latency_ms, "stage": "choose"})
+            "cut_reason": None, "latency_ms": latency_ms, "queue_ms": (self._feed_start - self._trigger_wall) * 1e3,
+            "stage": "choose"})
 
     def _free_tankers(self) -> list[int]:
         return [tid for tid, tv in self.tankers.items()

@@ -32,7 +32,7 @@ from sitl.scenario import ScenarioError, load_scenario, scenario_to_toml
 from . import topics
 from .actuator import LinkActuator
 from .bus import DEFAULT_LISTEN, Bus, BusError
-from .core import MissionCore
+from .core import CORE_TYPES, MissionCore
 from .link import FleetLink, LinkError, parse_udp_url
 from .planning import PlannerBridge
 from .policies import PolicySpecError, resolve_policy
@@ -131,6 +131,10 @@ class GroundStation:
             return
         self.scorer.on_truth(key, obj)
 
+    def _enqueue(self, proxy, msg) -> None:
+        if msg.get_type() in CORE_TYPES:
+            self._q.put((proxy.sysid, msg, time.perf_counter()))
+
     def _tap(self, direction: str, sysid: int, msg, raw: bytes, t_s: float) -> None:
         self.rec.write_mavlink(direction, sysid, msg, raw, t_s)
 
@@ -151,7 +155,7 @@ class GroundStation:
         self.link = FleetLink(url, self.frame, tap=self._tap)
         for fwd in self.args.forward:
             self.link.add_forward(fwd)
-        self.link.on_message(lambda p, m: self._q.put((p.sysid, m, time.perf_counter())))
+        self.link.on_message(self._enqueue)
         if self.args.sitl:
             self._start_sitl(self.link.local_port, listen)
         self.actuator = LinkActuator(self.link)
@@ -252,6 +256,9 @@ class GroundStation:
             progress.show(self._progress_text())
 
     def run(self) -> int:
+        # The receiver thread (parse + record every packet) and the mission loop share the GIL;
+        # a 1 ms switch interval instead of 5 ms keeps a decision from waiting on a busy receiver.
+        sys.setswitchinterval(0.001)
         progress = _Progress()
         finished, reason, code = False, "error", 1
         try:

@@ -1,0 +1,79 @@
+"""The ground station CLI: clear errors for bad input, a clean stop on Ctrl-C with the SITL child."""
+
+from __future__ import annotations
+
+import json
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+from mcap.reader import make_reader
+
+from mission.ground_station import run_id_for
+
+PY = sys.executable
+
+
+def _gs(*args, timeout=60):
+    return subprocess.run([PY, "-m", "mission.ground_station", *args], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--sitl", "--scenario", "no_such_scenario"], "no_such_scenario"),
+    (["--sitl", "--scenario", "test", "--policy", "egreedy:3"], "egreedy"),
+    (["--sitl", "--scenario", "test", "--policy", "/nonexistent/ckpt.pt"], "ckpt.pt"),
+    (["--scenario", "test", "--mavlink", "udp:localhost:notaport"], "notaport"),
+    (["--scenario", "test", "--forward", "udp:nohost"], "nohost"),
+    (["--sitl", "--scenario", "test", "--max-sim-time", "-5"], "max-sim-time"),
+])
+def test_bad_input_is_one_clear_line_and_exit_2(args, needle, tmp_path):
+    r = _gs(*args, "--log-dir", str(tmp_path))
+    assert r.returncode == 2
+    assert "Traceback" not in r.stderr and needle in r.stderr
+    assert len(r.stderr.strip().splitlines()) <= 2  # (a warning may precede the error)
+
+
+def test_busy_zenoh_endpoint_is_a_clear_error(tmp_path):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        r = _gs("--sitl", "--scenario", "test", "--policy", "myopic", "--log-dir", str(tmp_path),
+                "--zenoh-listen", f"tcp/127.0.0.1:{port}")
+    assert r.returncode == 2 and "Traceback" not in r.stderr and "Zenoh" in r.stderr
+
+
+def test_run_id_carries_scenario_policy_seed_and_time():
+    import datetime as dt
+
+    when = dt.datetime(2026, 1, 2, 3, 4, 5, tzinfo=dt.UTC)
+    assert run_id_for("demo", "egreedy:0.8", 7, when) == "demo-egreedy-0.8-s7-20260102T030405Z"
+
+
+def test_ctrl_c_stops_the_sitl_child_and_leaves_a_complete_log(tmp_path, tcp_port):
+    p = subprocess.Popen([PY, "-m", "mission.ground_station", "--sitl", "--scenario", "test", "--policy", "myopic",
+                          "--speedup", "5", "--log-dir", str(tmp_path), "--zenoh-listen", f"tcp/127.0.0.1:{tcp_port}"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    first = p.stdout.readline()
+    assert first.startswith("run ")
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:  # wait until the mission is flying
+        line = p.stdout.readline()
+        if "1:GUIDED" in line or "1:LOITER" in line:
+            break
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=30)
+    assert p.returncode == 130, err
+    assert "Traceback" not in err and "interrupted" in out
+    (run_dir,) = tmp_path.iterdir()
+    assert "SITL done" in (run_dir / "sitl.log").read_text()  # the child stopped cleanly on SIGINT
+    (mcap_path,) = run_dir.glob("*.mcap")
+    with open(mcap_path, "rb") as f:
+        reader = make_reader(f)
+        assert reader.get_summary() is not None
+        summaries = [json.loads(m.data) for _, ch, m in reader.iter_messages(topics=["/summary"])]
+    assert summaries and summaries[-1]["reason"] == "interrupted" and not summaries[-1]["finished"]
