@@ -81,6 +81,13 @@ def test_four_waypoint_mission_passes_within_50m_and_returns(scenario):
         assert d < 50.0, f"closest approach to ({e}, {n}) was {d:.0f} m"
     assert [ev.seq for ev in events if ev.kind == "item_reached"] == [1, 2, 3, 4]
     assert v.custom_mode == PlaneMode.RTL  # ArduPlane: mission end -> RTL
+    # corners: at least the paper's omega_max = g tan(bank_max) / v at cruise (what the planner's
+    # Dubins legs assume), and no more than the bank limit allows at v_min (it slows in turns)
+    track = np.unwrap(np.arctan2(np.diff(tr[:, 1]), np.diff(tr[:, 2])))
+    rate = np.abs(np.diff(track)) / np.diff(tr[1:, 0])
+    tk = scenario.tankers
+    g_tan = 9.80665 * math.tan(math.radians(tk.bank_max_deg))
+    assert 0.9 * g_tan / tk.cruise_speed_m_s < rate.max() < 1.1 * g_tan / tk.v_min_m_s
     # ... and it comes back to circle the airbase
     tr = _fly(v, v.t_s + 200.0, until=lambda x: math.hypot(x.position_enu_m[0] - base[0],
                                                               x.position_enu_m[1] - base[1]) < 800.0)
