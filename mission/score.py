@@ -86,6 +86,7 @@ class Scorer:
             tasks = core.tasks
             done = [tk for tk in tasks if tk.status == "done" and tk.t_ub_s is not None and tk.last_drop_t]
             cover = [tk.last_drop_t - tk.dispatched_t <= tk.t_ub_s for tk in done]
+            excess = [tk.last_drop_t - tk.dispatched_t - tk.t_ub_s for tk in done]
             hits = [self._drop_hit(d) for d in getattr(core, "drop_log", [])]
             hits = [h for h in hits if h is not None]
             lat = np.asarray(core.stats.latencies_ms, dtype=float)
@@ -96,6 +97,7 @@ class Scorer:
                 "time_to_find_all_s": self.t_found_all, "time_to_extinguish_all_s": self.t_out_all,
                 "discounted_reward": self._reward(), "sorties": core.stats.sorties, "drops": core.stats.drops,
                 "t_ub_coverage": (sum(cover) / len(cover)) if cover else None,
+                "service_minus_t_ub_median_s": float(np.median(excess)) if excess else None,
                 "drop_accuracy": (sum(hits) / len(hits)) if hits else None,
                 "decision_latency_p50_ms": float(np.percentile(lat, 50)) if lat.size else None,
                 "decision_latency_p99_ms": float(np.percentile(lat, 99)) if lat.size else None,
