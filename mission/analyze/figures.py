@@ -83,7 +83,7 @@ def map_figure(log: RunLog, truth: TruthIndex, path: Path) -> Path:
         ua, uc = np.array([math.sin(h), math.cos(h)]), np.array([math.cos(h), -math.sin(h)])
         c = np.array([d["e_m"], d["n_m"]])
         corners = [c + sa * ua * length / 2 + sc_ * uc * width / 2 for sa, sc_ in ((1, 1), (1, -1), (-1, -1), (-1, 1))]
-        ax.add_patch(Polygon(corners, closed=True, alpha=0.25, color="tab:green" if d["hit"] else "tab:red",
+        ax.add_patch(Polygon(corners, closed=True, alpha=0.25, color="tab:green" if d["referee_hit"] else "tab:red",
                              label="drop footprint" if i == 0 else None))
         ax.plot(*c, "kx", ms=7)
     ax.set_xlabel("east (m)")

@@ -21,10 +21,13 @@ Definitions (docs/ANALYSIS.md has the table):
   gamma = ``[mission] gamma_per_s``).
 * ``sorties``: distinct (tanker, task_id) dispatched, i.e. with any status past ``planned`` (the
   ground station counts a sortie per uploaded task); ``drops``: ``drop`` task messages.
-  ``drop_accuracy``: share of drops whose footprint (scenario drop length x width along the
-  recorded heading) held at least one live truth fire; ``drop_miss_median_m``: median
-  distance from the drop point to the nearest live fire. Fires are taken from the last snapshot
-  before the drop moved on to the drop time (mission/score.py uses the nearest snapshot as is).
+  ``drop_accuracy``: as the ground station's summary defines it, the share of drops for which
+  the referee reported a hit (a truth ``drop`` event naming a spot within 1 s of the release);
+  None without truth events. ``drop_footprint_hit_fraction``: the share of drops whose footprint
+  (drop length x width along the recorded heading, centred on the *recorded* release point) held
+  a live fire -- fires from the last snapshot before the drop, moved on to the drop time. The
+  two differ when the recorded release point lags the aircraft's real one (telemetry latency);
+  ``drop_miss_median_m`` (release point to nearest live fire) shows by how much.
 * ``t_ub_coverage``: share of ``done`` tasks whose service time (``service_time_s``, else
   ``t - dispatched_t``) is at most the ``t_ub_s`` predicted at dispatch.
 * ``teb_ok_fraction``: share of dispatched points whose TEB value is within ``E = teb_radius_m^2``.
@@ -69,7 +72,8 @@ METRICS = [
     MetricSpec("discounted_reward", "discounted reward (of 100)"),
     MetricSpec("sorties", "sorties"),
     MetricSpec("drops", "drops"),
-    MetricSpec("drop_accuracy", "drops on a live fire", "fraction"),
+    MetricSpec("drop_accuracy", "drops that hit a fire (referee)", "fraction"),
+    MetricSpec("drop_footprint_hit_fraction", "drops whose recorded footprint held a live fire", "fraction"),
     MetricSpec("drop_miss_median_m", "drop miss distance, median", "m"),
     MetricSpec("tasks_done", "tasks done"),
     MetricSpec("t_ub_coverage", "T_UB coverage (service <= T_UB)", "fraction"),
@@ -118,8 +122,12 @@ class TruthIndex:
         self.i0: dict[int, float] = {}
         self.all_out_t: float | None = None
         self.all_found_t: float | None = None
+        self.drop_event_t: list[float] = []  # referee: a drop's footprint held this live spot
+        self.has_events = bool(events)
         for t, e in events:
             kind, sid = e.get("kind"), e.get("spot_id")
+            if kind == "drop" and sid is not None:
+                self.drop_event_t.append(t)
             if kind == "ignite" and sid not in self.ignite_t:
                 self.ignite_t[sid] = t
                 self.i0[sid] = float(e.get("intensity_kw_m") or 0.0)
@@ -235,9 +243,10 @@ def drop_table(log: RunLog, truth: TruthIndex) -> list[dict]:
             across = d[0] * math.cos(h) - d[1] * math.sin(h)
             hit |= abs(along) <= length / 2 and abs(across) <= width / 2
         _, miss = _nearest(fires, p)
+        referee = any(abs(te - t) <= 1.0 for te in truth.drop_event_t)
         rows.append({"t": t, "tanker": task["tanker"], "task_id": task["task_id"], "e_m": float(p[0]),
                      "n_m": float(p[1]), "heading_deg": float(task.get("heading_deg") or 0.0), "hit": hit,
-                     "miss_m": miss if math.isfinite(miss) else None})
+                     "referee_hit": referee, "miss_m": miss if math.isfinite(miss) else None})
     return rows
 
 
@@ -291,7 +300,8 @@ def compute_metrics(log: RunLog) -> dict:
     m["sorties"] = len({(x.get("tanker"), x.get("task_id")) for _, x in tasks if x.get("status") != "planned"})
     drops = drop_table(log, truth)
     m["drops"] = len(drops)
-    m["drop_accuracy"] = _fraction(d["hit"] for d in drops)
+    m["drop_footprint_hit_fraction"] = _fraction(d["hit"] for d in drops)
+    m["drop_accuracy"] = _fraction(d["referee_hit"] for d in drops) if truth.has_events else None
     misses = [d["miss_m"] for d in drops if d["miss_m"] is not None]
     m["drop_miss_median_m"] = float(np.median(misses)) if misses else None
     service = [r for r in service_table(log) if r["t_ub_s"] is not None and r["service_time_s"] is not None]

@@ -37,7 +37,8 @@ pytestmark = pytest.mark.skipif(importlib.util.find_spec("mission.ground_station
 
 #: SUMMARY fields that mean the same thing as the analysis' own (mission/score.py vs metrics.py).
 SAME_DEFINITION = ["fires_total", "fires_out", "time_to_find_all_s", "time_to_extinguish_all_s", "discounted_reward",
-                   "sorties", "drops", "t_ub_coverage", "decision_latency_p50_ms", "decision_latency_p99_ms"]
+                   "sorties", "drops", "t_ub_coverage", "drop_accuracy", "decision_latency_p50_ms",
+                   "decision_latency_p99_ms"]
 
 
 def _free_port() -> int:
@@ -48,7 +49,8 @@ def _free_port() -> int:
 
 def fly(log_dir: Path, max_sim_time_s: float | None) -> Path:
     cmd = [sys.executable, "-m", "mission.ground_station", "--sitl", "--scenario", "test", "--policy", "myopic",
-           "--seed", "1", "--log-dir", str(log_dir), "--zenoh-listen", f"tcp/127.0.0.1:{_free_port()}"]
+           "--seed", "1", "--speedup", "30", "--log-dir", str(log_dir),
+           "--zenoh-listen", f"tcp/127.0.0.1:{_free_port()}"]
     if max_sim_time_s is not None:
         cmd += ["--max-sim-time", str(max_sim_time_s)]
     proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=900)
@@ -80,7 +82,7 @@ def check_flight_report(run_dir: Path, out: Path) -> dict:
 
 
 def test_short_flight_report_equals_recomputation_and_the_ground_stations_summary(tmp_path):
-    run_dir = fly(tmp_path / "logs", max_sim_time_s=400.0)
+    run_dir = fly(tmp_path / "logs", max_sim_time_s=330.0)  # past the first drop (about 290 s)
     ref = check_flight_report(run_dir, tmp_path / "report")
     assert ref["decisions"] > 0
     # A copy cut mid-chunk of the real recorder's file: reported as truncated, numbers over what remains.
