@@ -25,13 +25,24 @@ TRACKS: t, tracks: [ {id, e_m, n_m, ve_m_s, vn_m_s, cov_en_m2 [4, row-major 2x2]
     intensity_kw_m, confirmed, hits, last_seen_t} ]
 DECISION: t, scout (sysid), action ("explore"|"exploit"), track_id (int|null), policy (str),
     q_values ([float]|null), n_options, tanker (sysid|null), t_ub_s (float|null), teb ([float]),
-    guarantee (float|null), n_points, cut_reason (str|null), latency_ms
+    guarantee (float|null), n_points, cut_reason (str|null), latency_ms,
+    stage ("choose"|"dispatch"), queue_ms (choose only).
+    Two stages: "choose" is the policy's explore/exploit choice when a scout becomes idle (one per
+    idle event; tanker/t_ub_s null; latency_ms = idle telemetry -> command sent, queue_ms its wait
+    in the ground station's queue). "dispatch" follows an exploit once the scout has observed the
+    fire: the planner's answer (tanker, t_ub_s, teb, n_points; tanker null when nobody could
+    serve; latency_ms = planning time). Count decisions on "choose" records only.
 TASK: t, tanker, task_id, status ("planned"|"uploaded"|"flying"|"drop"|"done"|"aborted"),
-    points: [ {e_m, n_m, track_ids, arrival_bound_s, teb} ], t_ub_s, guarantee, dispatched_t,
-    plus for "drop": drop_e_m, drop_n_m, heading_deg; for "done": service_time_s
+    points: [ {e_m, n_m, track_ids, arrival_bound_s, teb, expected_arrival_s, heading_rad} ], t_ub_s,
+    guarantee, dispatched_t, scout, track_ids, drops_done,
+    plus for "drop": drop_e_m, drop_n_m, heading_deg (the tanker at release, not the footprint);
+    for "done": service_time_s (dispatch -> last release)
 SUMMARY: t, scenario, policy, seed, time_to_find_all_s, time_to_extinguish_all_s, discounted_reward,
     sorties, drops, t_ub_coverage, drop_accuracy, decision_latency_p50_ms, decision_latency_p99_ms,
-    fires_total, fires_out, finished (bool), reason
+    fires_total, fires_out, finished (bool), reason,
+    plus service_minus_t_ub_median_s, decisions, explore, exploit, detections, truth_samples
+
+MCAP log_time = publish_time = the payload's ``t`` (sim time) in ns.
 TRUTH_FIRES: t, n_alive, n_born, n_out, fires: [ {id, e_m, n_m, ve_m_s, vn_m_s, intensity_kw_m,
     initial_intensity_kw_m, r, u, theta_rad, parent} ]
 TRUTH_EVENT: t, kind ("ignite"|"out"|"drop"|"all_found"|"all_out"), spot_id, detail, intensity_kw_m
