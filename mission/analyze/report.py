@@ -86,6 +86,12 @@ def vehicle_table(log: RunLog) -> list[list]:
 
 
 def _why(d: dict) -> str:
+    if d.get("stage") == "dispatch":
+        cut = f"; cut: {d['cut_reason']}" if d.get("cut_reason") else ""
+        if d.get("tanker") is None:
+            return f"planner: no feasible plan{cut}"
+        teb = ", ".join(f"{v:.3g}" for v in d.get("teb") or [])
+        return f"planner: {d.get('n_points')} point(s), TEB [{teb}] m^2{cut}"
     if d.get("cut_reason"):
         return f"cut: {d['cut_reason']}"
     q = d.get("q_values")
