@@ -89,6 +89,7 @@ class SitlRunner:
         self.n_world_ticks = 0
         self.t_s = 0.0
         self.drops_applied = 0
+        self.drop_results: list = []  # (tanker sysid, world.DropResult), for the summary and tests
         self.wall_s = 0.0
         self._socks = {ep.fileno(): ep for ep in self.endpoints}
         self.stop_event = threading.Event()
@@ -111,7 +112,7 @@ class SitlRunner:
             for ev in ep.update(t):
                 if ev.kind == "drop" and ev.footprint is not None:
                     self.world.advance_to(max(ev.t_s, self.world.t_s))
-                    self.world.apply_drop(ev.footprint)
+                    self.drop_results.append((ep.sysid, self.world.apply_drop(ev.footprint)))
                     self.drops_applied += 1
         if t + 1e-9 >= (self.n_world_ticks + 1) * self.world_dt_s:
             self.n_world_ticks += 1

@@ -18,6 +18,7 @@ import zenoh
 from mavclient import Client, SitlThread, free_port
 
 from estimators.measurement import Detection
+from sitl.autopilot.guidance import release_point
 from sitl.dialect import mavlink as mav
 from sitl.runner import RunnerConfig, SitlRunner
 from sitl.scenario import load_scenario
@@ -74,18 +75,21 @@ def test_scout_finds_fires_tanker_drops_truth_only_on_zenoh():
             assert cl.set_mode(scout_id, CopterMode.GUIDED).result == mav.MAV_RESULT_ACCEPTED
             assert cl.command(scout_id, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mav.MAV_RESULT_ACCEPTED
             assert cl.set_mode(scout_id, CopterMode.AUTO).result == mav.MAV_RESULT_ACCEPTED
-            # the tanker (airborne) flies over the fire cluster and releases one load there
-            run_in = centre - np.array([400.0, 0.0])
+            # the tanker (airborne) lines up on an eastbound run over the fire cluster and releases one
+            # load where the retardant's throw puts the line on the cluster's centre
+            h_t = sc.tankers.altitude_m
+            rel = release_point(centre[0], centre[1], math.pi / 2, sc.tankers.cruise_speed_m_s, h_t)
             tanker_items = [MissionItem(0, mav.MAV_CMD_NAV_WAYPOINT),
-                            _wp(fr, 1, *run_in, sc.tankers.altitude_m),
-                            _wp(fr, 2, *centre, sc.tankers.altitude_m),
-                            MissionItem(3, mav.MAV_CMD_DO_SET_SERVO, param1=DROP_SERVO_CHANNEL,
+                            _wp(fr, 1, *(centre - np.array([2500.0, 0.0])), h_t),
+                            _wp(fr, 2, *(centre - np.array([1200.0, 0.0])), h_t),
+                            _wp(fr, 3, *rel, h_t),
+                            MissionItem(4, mav.MAV_CMD_DO_SET_SERVO, param1=DROP_SERVO_CHANNEL,
                                         param2=DROP_SERVO_PWM_RELEASE),
-                            _wp(fr, 4, *(centre + np.array([400.0, 0.0])), sc.tankers.altitude_m)]
+                            _wp(fr, 5, *(centre + np.array([600.0, 0.0])), h_t)]
             assert cl.upload_mission(tanker_id, tanker_items) == mav.MAV_MISSION_ACCEPTED
             assert cl.set_mode(tanker_id, PlaneMode.AUTO).result == mav.MAV_RESULT_ACCEPTED
             dets, reached = [], set()
-            t_end = time.monotonic() + 90
+            t_end = time.monotonic() + 120
             while time.monotonic() < t_end and (len(dets) < 20 or runner.drops_applied < 1):
                 m = cl.recv(["FIRE_DETECTION", "MISSION_ITEM_REACHED"], 1.0)
                 if m is None:
@@ -95,12 +99,27 @@ def test_scout_finds_fires_tanker_drops_truth_only_on_zenoh():
                 else:
                     reached.add((m.get_srcSystem(), m.seq))
             sim_t = runner.t_s
+            t_end = time.monotonic() + 5.0  # let the referee's next tick and Zenoh deliver the drop's events
+
+            def n_drop_events():
+                return sum(1 for k, p in list(got) if k.endswith("events") and '"drop"' in p)
+
+            while time.monotonic() < t_end and n_drop_events() < sum(e.kind == "drop" for e in runner.world.events):
+                time.sleep(0.05)
     finally:
         cl.close()
         time.sleep(0.3)
         session.close()
     assert len(dets) >= 20, f"only {len(dets)} detections in {sim_t:.0f} sim s"
     assert runner.drops_applied >= 1, f"no drop by sim t={sim_t:.0f} s, reached {sorted(reached)}"
+    sysid, drop = runner.drop_results[0]
+    fp = drop.footprint
+    # the line lands on the aim point (release point + throw, tanker physics and all) and hits a fire
+    de, dn = fp.center_e_m - centre[0], fp.center_n_m - centre[1]
+    along = de * math.sin(fp.heading_rad) + dn * math.cos(fp.heading_rad)
+    across = de * math.cos(fp.heading_rad) - dn * math.sin(fp.heading_rad)
+    assert sysid == tanker_id and abs(along) < 40.0 and abs(across) < 30.0, (along, across)
+    assert drop.hit_ids, "the retardant line missed both fires"
     # every detection comes from the scout and points at a true fire within the noise
     radius = alt * math.tan(math.radians(sc.scouts.camera_half_angle_deg))
     for src, d in dets:
@@ -115,8 +134,10 @@ def test_scout_finds_fires_tanker_drops_truth_only_on_zenoh():
     assert keys <= {"firefight/truth/fires", "firefight/truth/events"}  # the referee's channel only
     payloads = [(k, json.loads(p)) for k, p in got]  # strictly valid JSON (no NaN)
     fires = [p for k, p in payloads if k.endswith("fires")]
-    assert fires and fires[-1]["n_alive"] == truth.n_alive and {f["id"] for f in fires[-1]["fires"]} == set(ids)
     events = [p for k, p in payloads if k.endswith("events")]
+    out_ids = {e["spot_id"] for e in events if e["kind"] == "out"}
+    last = {f["id"] for f in fires[-1]["fires"]}
+    assert fires and fires[-1]["n_alive"] == len(last) and last <= set(ids) and last | out_ids == set(ids)
     assert any(e["kind"] == "all_found" for e in events)
     world_drop_events = [e for e in runner.world.events if e.kind == "drop"]
     assert len([e for e in events if e["kind"] == "drop"]) == len(world_drop_events)
