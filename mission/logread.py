@@ -223,7 +223,7 @@ class McapScan:
                 topic = ch.topic if ch else f"<channel {cid}>"
                 st.topics[topic] = st.topics.get(topic, 0) + 1
                 st.n_messages += 1
-                t_s = log_time * 1e-9
+                t_s = log_time / 1e9
                 if st.first_log_time_s is None or t_s < st.first_log_time_s:
                     st.first_log_time_s = t_s
                 if st.last_log_time_s is None or t_s > st.last_log_time_s:
@@ -325,7 +325,7 @@ def read_run(path: str | Path, want: Callable[[str], bool] = analysis_topic,
         if not isinstance(payload, dict):
             scan.status.n_undecodable += 1
             continue
-        records.setdefault(msg.topic, []).append((msg.log_time_ns * 1e-9, payload))
+        records.setdefault(msg.topic, []).append((msg.log_time_ns / 1e9, payload))
     st = scan.status
     if st.n_messages == 0 and not st.truncated and not scan.channels:
         raise LogError(f"{mcap_path}: an MCAP file without any channel or message")

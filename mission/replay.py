@@ -60,7 +60,7 @@ def load_samples(path: str | Path, start_s: float | None = None, end_s: float | 
     scan = McapScan(find_mcap(path), want=lambda tp: zenoh_key_of_topic(tp) is not None, progress=progress)
     out = []
     for m in scan.messages():
-        t = m.log_time_ns * 1e-9
+        t = m.log_time_ns / 1e9
         if (start_s is not None and t < start_s) or (end_s is not None and t > end_s):
             continue
         out.append(ReplaySample(t, zenoh_key_of_topic(m.topic), m.data))

@@ -487,3 +487,30 @@ def test_progress_bar_on_a_terminal(run, tmp_path):
     proc = subprocess.run(["script", "-qec", cmd, str(typescript)], cwd=REPO, capture_output=True, timeout=120)
     assert proc.returncode == 0
     assert b"\x1b[" in typescript.read_bytes() and (tmp_path / "r" / "report.md").is_file()
+
+
+@pytest.mark.parametrize("compression, chunked", [("zstd", True), ("lz4", True), ("none", True), ("none", False)])
+def test_reader_handles_every_chunk_layout_like_mcaps_own_reader(tmp_path, compression, chunked):
+    """Compressed, uncompressed and unchunked files, complete and cut: same messages as mcap's reader."""
+    from mcap.writer import CompressionType, Writer
+
+    path = tmp_path / "x.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f, chunk_size=4096, compression=CompressionType[compression.upper()], use_chunking=chunked)
+        w.start()
+        sid = w.register_schema("firefight.Tracks", "jsonschema", b"{}")
+        cids = [w.register_channel(t, "json", sid) for t in ("/tracks", "/decision", "/mavlink/in/1")]
+        for i in range(600):
+            t_ns = i * 250_000_000
+            w.add_message(cids[i % 3], log_time=t_ns, publish_time=t_ns, data=json.dumps({"t": i / 4, "i": i}).encode())
+        w.finish()
+    want = {k: v for k, v in raw_records(path).items() if not k.startswith("/mavlink/")}
+    log = read_run(path)
+    assert log.records == want and not log.status.truncated and log.status.topics["/mavlink/in/1"] == 200
+    cut = path.read_bytes()[: path.stat().st_size * 3 // 5]
+    (tmp_path / "cut").mkdir()
+    (tmp_path / "cut" / "x.mcap").write_bytes(cut)
+    part = read_run(tmp_path / "cut")
+    end = part.status.last_log_time_s
+    assert part.status.truncated and 0 < end < 150
+    assert part.records == {k: [r for r in v if r[0] <= end] for k, v in want.items()}
