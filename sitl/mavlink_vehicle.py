@@ -133,7 +133,8 @@ def _vehicle_home(vehicle):
 class EndpointStats:
     rx_datagrams: int = 0
     rx_messages: int = 0
-    rx_malformed: int = 0  # garbage, bad CRC, truncated, unknown message id
+    rx_malformed: int = 0  # garbage, bad CRC, truncated, unusable values
+    rx_unknown: int = 0  # well-framed messages of an id outside our dialect: ignored
     rx_foreign: int = 0  # addressed to another system/component: ignored
     tx_messages: int = 0
     tx_errors: int = 0  # sendto failures (e.g. ECONNREFUSED while nobody listens)
@@ -262,8 +263,11 @@ class MavlinkVehicle:
             return []
         good = []
         for msg in msgs:
-            if msg.get_type() == "BAD_DATA":
+            kind = msg.get_type()
+            if kind == "BAD_DATA":
                 self.stats.rx_malformed += 1
+            elif kind.startswith("UNKNOWN_"):  # no CRC_EXTRA to check it against: cannot trust it
+                self.stats.rx_unknown += 1
             else:
                 good.append(msg)
         if m.buf_len() > 0:  # a truncated packet at the end of the datagram

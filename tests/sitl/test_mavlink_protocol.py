@@ -205,6 +205,11 @@ def test_garbage_and_malformed_packets_are_dropped_and_counted(sitl):
     time.sleep(0.6)
     assert ep.stats.rx_malformed - before >= 20 * len(garbage) * 0.9  # every datagram counted (UDP may drop)
     assert runner.endpoints[0].vehicle.custom_mode != CopterMode.GUIDED  # the bad-CRC copy did nothing
+    alien = bytearray(good)
+    alien[7:10] = (55555).to_bytes(3, "little")  # a message id no dialect defines
+    s.sendto(bytes(alien), ("127.0.0.1", ep.port))
+    time.sleep(0.3)
+    assert ep.stats.rx_unknown == 1
     # the vehicle flies on and still answers the good packet (glued behind garbage in one datagram)
     s.sendto(b"\x55" * 13 + good, ("127.0.0.1", ep.port))
     time.sleep(0.5)
