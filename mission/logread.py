@@ -54,6 +54,10 @@ class LogError(Exception):
     """The run directory or its MCAP file cannot be read; the message says which and why."""
 
 
+class _Corrupt(Exception):
+    """A complete chunk whose data does not decompress."""
+
+
 @dataclass
 class ReadStatus:
     """What one pass over a file found; ``truncated`` with ``detail`` when the file is cut."""
@@ -179,7 +183,11 @@ class McapScan:
                 self._cut(pos, f"its {name} record of {length} bytes is cut after {n - body}")
                 break
             if op == Opcode.CHUNK:
-                yield from self._chunk(mv, body, end, complete=True)
+                try:
+                    yield from self._chunk(mv, body, end, complete=True)
+                except _Corrupt as exc:  # analyse what came before, as for a cut file
+                    self._cut(pos, f"corrupt chunk: {exc}")
+                    break
             elif op == Opcode.MESSAGE:
                 yield from self._records(mv[body - 9:end])
             elif op in (Opcode.CHANNEL, Opcode.SCHEMA):
@@ -200,9 +208,9 @@ class McapScan:
             raw = _decompress_partial(compression, data, complete, size)
         except LogError:
             raise
-        except Exception as exc:  # corrupt compressed data: stop here, like a cut
+        except Exception as exc:  # corrupt compressed data (zstd/lz4 raise their own types)
             if complete:
-                raise LogError(f"{self.path}: corrupt chunk at byte {body - 9}: {exc}") from None
+                raise _Corrupt(str(exc) or type(exc).__name__) from None
             return
         self.status.n_chunks += complete
         self.status.salvaged_partial_chunk |= not complete

@@ -514,3 +514,16 @@ def test_reader_handles_every_chunk_layout_like_mcaps_own_reader(tmp_path, compr
     end = part.status.last_log_time_s
     assert part.status.truncated and 0 < end < 150
     assert part.records == {k: [r for r in v if r[0] <= end] for k, v in want.items()}
+
+
+def test_corrupt_chunk_in_the_middle_is_analysed_up_to_it(run, tmp_path):
+    with open(run.mcap_path, "rb") as f:
+        chunks = sorted(make_reader(f).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
+    k = len(chunks) // 2
+    data = bytearray(run.mcap_path.read_bytes())
+    mid = chunks[k].chunk_start_offset + chunks[k].chunk_length - 200
+    data[mid:mid + 100] = bytes(100)  # zeros over compressed data: zstd rejects it
+    (tmp_path / "x.mcap").write_bytes(bytes(data))
+    log = read_run(tmp_path / "x.mcap")
+    assert log.status.truncated and "corrupt chunk" in log.status.detail
+    assert chunks[k - 1].message_start_time / 1e9 <= log.status.last_log_time_s < chunks[k].message_start_time / 1e9
