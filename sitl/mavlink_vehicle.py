@@ -295,7 +295,8 @@ class MavlinkVehicle:
                 handler(msg, addr)
             except Exception as exc:  # a well-formed message with silly values: drop, count, fly on
                 self.stats.rx_malformed += 1
-                log.warning("sysid %d: %s from %s dropped: %s", self.sysid, msg.get_type(), addr, exc)
+                if self.stats.rx_malformed <= 5:  # a flood must not flood the log too
+                    log.warning("sysid %d: %s from %s dropped: %s", self.sysid, msg.get_type(), addr, exc)
 
     # ================================================================== per frame
     def update(self, t_s: float) -> list:
