@@ -497,8 +497,16 @@ class MavlinkVehicle:
     def _on_command_long(self, msg, addr) -> None:
         p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
         # COMMAND_LONG positions are degrees as floats; altitude frame: relative (ArduPilot default)
-        self._ack(msg, addr, msg.command, self._command(msg.command, p, 6, msg, addr))
+        self._ack(msg, addr, msg.command, self._run_command(msg.command, p, 6, msg, addr))
         self._flush_after_ack()
+
+    def _run_command(self, cmd: int, p: tuple, frame: int, msg, addr) -> int:
+        try:
+            return self._command(cmd, p, frame, msg, addr)
+        except (ValueError, OverflowError):  # e.g. NaN where a mode number belongs: refuse, do not go silent
+            self.stats.rx_malformed += 1
+            self._after_ack.clear()
+            return MavResult.DENIED
 
     def _flush_after_ack(self) -> None:
         # requested messages follow the COMMAND_ACK, as ArduPilot queues them
@@ -508,7 +516,7 @@ class MavlinkVehicle:
 
     def _on_command_int(self, msg, addr) -> None:
         p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.x / 1e7, msg.y / 1e7, msg.z)
-        self._ack(msg, addr, msg.command, self._command(msg.command, p, msg.frame, msg, addr))
+        self._ack(msg, addr, msg.command, self._run_command(msg.command, p, msg.frame, msg, addr))
         self._flush_after_ack()
 
     def _command(self, cmd: int, p: tuple, frame: int, msg, addr) -> int:

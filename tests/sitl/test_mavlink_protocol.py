@@ -210,6 +210,10 @@ def test_garbage_and_malformed_packets_are_dropped_and_counted(sitl):
     s.sendto(bytes(alien), ("127.0.0.1", ep.port))
     time.sleep(0.3)
     assert ep.stats.rx_unknown == 1
+    # well-formed but senseless: a NaN mode number is refused with an ACK, counted, nothing else happens
+    before = ep.stats.rx_malformed
+    ack = cl.command(1, mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, float("nan"))
+    assert ack.result == mav.MAV_RESULT_DENIED and ep.stats.rx_malformed == before + 1
     # the vehicle flies on and still answers the good packet (glued behind garbage in one datagram)
     s.sendto(b"\x55" * 13 + good, ("127.0.0.1", ep.port))
     time.sleep(0.5)
