@@ -154,6 +154,9 @@ def test_mission_upload_download_clear_set_current(sitl):
     assert cl.command(1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mav.MAV_RESULT_ACCEPTED
     assert cl.set_mode(1, CopterMode.AUTO).result == mav.MAV_RESULT_ACCEPTED
     assert cl.recv("MISSION_ITEM_REACHED", 20.0, src=1, cond=lambda m: m.seq >= 4) is not None
+    # fence and rally: empty lists, as a vehicle without them reports
+    cl.conn.mav.mission_request_list_send(1, 1, mav.MAV_MISSION_TYPE_FENCE)
+    assert cl.recv("MISSION_COUNT", 2.0, src=1, cond=lambda m: m.mission_type == mav.MAV_MISSION_TYPE_FENCE).count == 0
     # clear: only home remains
     cl.conn.mav.mission_clear_all_send(1, 1, 0)
     ack = cl.recv("MISSION_ACK", 2.0, src=1)

@@ -104,6 +104,7 @@ def test_two_ground_stations_nobody_listening_first_then_sigint(tmp_path):
     assert out.startswith("SITL ready") and "SITL done" in out and "Traceback" not in err
     summary = json.loads(out.split("SITL done: ", 1)[1])
     assert summary["links"]["1"]["rx_messages"] > 0
+    assert summary["real_time_factor"] <= 2.05  # paced: never faster than --speedup 2 (slower only under load)
 
 
 def test_garbage_on_a_vehicle_port_is_counted_and_the_scout_flies_on(tmp_path):
