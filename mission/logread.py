@@ -42,6 +42,7 @@ __all__ = [
     "read_run",
     "analysis_topic",
     "is_mission_topic",
+    "payload_ok",
 ]
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -292,6 +293,39 @@ def is_mission_topic(topic: str) -> bool:
     return bool(_MISSION_TOPIC.match(topic))
 
 
+_NUM = (int, float)
+#: Fields the analysis relies on, per topic kind (mission/topics.py); a payload without them is dropped.
+_REQUIRED = {
+    "state": {"sysid": int, "kind": str, "e_m": _NUM, "n_m": _NUM, "u_m": _NUM},
+    "/tracks": {"tracks": list},
+    "/decision": {"action": str},
+    "tasks": {"tanker": int, "task_id": int, "status": str},
+    "/truth/fires": {"fires": list},
+    "/truth/events": {"kind": str},
+}
+_TRACK = {"id": int, "e_m": _NUM, "n_m": _NUM, "cov_en_m2": list}
+_FIRE = {"id": int, "e_m": _NUM, "n_m": _NUM, "ve_m_s": _NUM, "vn_m_s": _NUM}
+
+
+def _has(obj, fields: dict) -> bool:
+    return isinstance(obj, dict) and all(isinstance(obj.get(k), t) and not isinstance(obj.get(k), bool)
+                                         for k, t in fields.items())
+
+
+def payload_ok(topic: str, payload: dict) -> bool:
+    """Does a payload carry what the analysis reads? (Malformed ones are dropped and counted.)"""
+    kind = ("state" if topic.endswith("/state") else "tasks" if topic.startswith("/tasks/") else topic)
+    if kind not in _REQUIRED or not _has(payload, _REQUIRED[kind]):
+        return kind not in _REQUIRED
+    if kind == "/tracks":
+        return all(_has(tr, _TRACK) and len(tr["cov_en_m2"]) == 4 for tr in payload["tracks"])
+    if kind == "/truth/fires":
+        return all(_has(f, _FIRE) for f in payload["fires"])
+    if kind == "tasks" and payload["status"] == "drop":
+        return all(isinstance(payload.get(k), _NUM) for k in ("drop_e_m", "drop_n_m"))
+    return True
+
+
 def analysis_topic(topic: str) -> bool:
     """Topics the analysis decodes; MAVLink records and LocationFix copies are only counted."""
     return not (topic.startswith("/mavlink/") or topic.endswith("/location"))
@@ -330,7 +364,7 @@ def read_run(path: str | Path, want: Callable[[str], bool] = analysis_topic,
         except (ValueError, UnicodeDecodeError):
             scan.status.n_undecodable += 1
             continue
-        if not isinstance(payload, dict):
+        if not isinstance(payload, dict) or not payload_ok(msg.topic, payload):
             scan.status.n_undecodable += 1
             continue
         records.setdefault(msg.topic, []).append((msg.log_time_ns / 1e9, payload))

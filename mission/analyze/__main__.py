@@ -81,6 +81,10 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:
         print(f"error: cannot write the report: {exc}", file=sys.stderr)
         return 2
+    except Exception as exc:  # noqa: BLE001 - a log this code did not foresee: say so, no traceback
+        print(f"error: could not analyse {', '.join(runs)}: {type(exc).__name__}: {exc} "
+              "(a bug in mission.analyze or a log it does not understand; please report it)", file=sys.stderr)
+        return 1
     for log in logs:
         if log.status.truncated:
             print(f"warning: {log.mcap_path.name} is truncated ({log.status.detail}); analysed up to "

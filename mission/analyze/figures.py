@@ -112,7 +112,7 @@ def timeline_figure(log: RunLog, path: Path) -> Path:
     if not states:
         _no_data(ax, "vehicle states")
         return _save(fig, path)
-    modes = sorted({s.get("mode") for recs in states.values() for _, s in recs}, key=str)
+    modes = sorted({str(s.get("mode")) for recs in states.values() for _, s in recs})
     cmap = plt.get_cmap("Pastel1", max(len(modes), 3))
     colour = {m: cmap(i) for i, m in enumerate(modes)}
     row = {sysid: i for i, sysid in enumerate(states)}

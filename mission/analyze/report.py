@@ -130,7 +130,8 @@ def _header(log: RunLog) -> list[str]:
                       "anything after that is missing, so metrics that need the end of the mission "
                       "are computed over the part that exists."]
     if st.n_undecodable:
-        lines.append(f"- {st.n_undecodable} messages were not valid JSON and were skipped")
+        lines.append(f"- {st.n_undecodable} messages were not valid JSON or lacked fields the analysis "
+                     "needs; they were skipped")
     return lines
 
 

@@ -502,7 +502,8 @@ def test_reader_handles_every_chunk_layout_like_mcaps_own_reader(tmp_path, compr
         cids = [w.register_channel(t, "json", sid) for t in ("/tracks", "/decision", "/mavlink/in/1")]
         for i in range(600):
             t_ns = i * 250_000_000
-            w.add_message(cids[i % 3], log_time=t_ns, publish_time=t_ns, data=json.dumps({"t": i / 4, "i": i}).encode())
+            payload = {"t": i / 4, "i": i, "tracks": [], "action": "explore"}
+            w.add_message(cids[i % 3], log_time=t_ns, publish_time=t_ns, data=json.dumps(payload).encode())
         w.finish()
     want = {k: v for k, v in raw_records(path).items() if not k.startswith("/mavlink/")}
     log = read_run(path)
@@ -527,3 +528,28 @@ def test_corrupt_chunk_in_the_middle_is_analysed_up_to_it(run, tmp_path):
     log = read_run(tmp_path / "x.mcap")
     assert log.status.truncated and "corrupt chunk" in log.status.detail
     assert chunks[k - 1].message_start_time / 1e9 <= log.status.last_log_time_s < chunks[k].message_start_time / 1e9
+
+
+def test_malformed_payloads_are_dropped_and_counted(tmp_path):
+    from mcap.writer import Writer
+
+    path = tmp_path / "x.mcap"
+    good_state = {"t": 1.0, "sysid": 1, "kind": "scout", "e_m": 1.0, "n_m": 2.0, "u_m": 40.0}
+    payloads = [("/vehicle/1/state", good_state), ("/vehicle/1/state", {**good_state, "e_m": None}),
+                ("/tracks", {"t": 1.0, "tracks": [{"id": 1, "e_m": 0.0, "n_m": 0.0, "cov_en_m2": [1, 0]}]}),
+                ("/truth/fires", {"t": 1.0, "fires": [{"id": 0}]}), ("/decision", b"not json"),
+                ("/tasks/2", {"t": 1.0, "tanker": 2, "task_id": 0, "status": "drop"})]
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        sid = w.register_schema("x", "jsonschema", b"{}")
+        chans = {}
+        for i, (topic, p) in enumerate(payloads):
+            cid = chans.setdefault(topic, w.register_channel(topic, "json", sid))
+            w.add_message(cid, log_time=i, publish_time=i, data=p if isinstance(p, bytes) else json.dumps(p).encode())
+        w.finish()
+    log = read_run(path)
+    assert log.status.n_undecodable == 5 and log.vehicle_states()[1] == [(0.0, good_state)]
+    out = tmp_path / "r"
+    assert analyze_main([str(path), "--out", str(out), "--no-progress"]) == 0
+    assert "5 messages were not valid JSON or lacked fields" in (out / "report.md").read_text()
