@@ -122,10 +122,8 @@ def parse_udp_url(url: str) -> tuple[str, int]:
 
 
 def _vehicle_home(vehicle):
-    """The vehicle's home in ENU: optional ``home_enu_m`` (see vehicle_api), else its autopilot's."""
+    """The vehicle's home in ENU (optional ``home_enu_m`` of the vehicle contract)."""
     he = getattr(vehicle, "home_enu_m", None)
-    if he is None:
-        he = getattr(getattr(vehicle, "ap", None), "home", None)
     return None if he is None else tuple(float(x) for x in he)
 
 

@@ -23,9 +23,12 @@ from __future__ import annotations
 import json
 import logging
 
-from mission.topics import KEY_TRUTH_EVENTS, KEY_TRUTH_FIRES  # the one place keys are named
-
 from .world import FireEvent, FireWorld
+
+# The referee's Zenoh keys (ARCHITECTURE.md). They are spelled here rather than imported from
+# mission.topics so the simulator never imports the ground station; a test checks both agree.
+KEY_TRUTH_FIRES = "firefight/truth/fires"
+KEY_TRUTH_EVENTS = "firefight/truth/events"
 
 __all__ = ["Referee", "ZenohBus", "DEFAULT_ZENOH_CONNECT", "truth_fires_payload"]
 

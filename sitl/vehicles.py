@@ -162,6 +162,12 @@ class _JSBSimVehicle:
 
     # ------------------------------------------------------------------ state
     @property
+    def home_enu_m(self) -> tuple[float, float, float]:
+        """Where RTL returns to (the launch point for scouts, the airbase for tankers), ENU m."""
+        e, n = self.ap.home[:2]
+        return (float(e), float(n), 0.0)
+
+    @property
     def position_enu_m(self) -> np.ndarray:
         s = self.s
         return np.array([s.e_m, s.n_m, s.u_m])

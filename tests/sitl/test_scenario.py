@@ -90,3 +90,11 @@ def test_cli_runs_the_world_for_real():
     assert proc.returncode == 0, proc.stderr
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("t=")]
     assert len(lines) == 2 and "alive=" in lines[-1]
+
+
+def test_referee_keys_agree_with_the_ground_stations_contract():
+    import mission.topics as topics
+    import sitl.referee as referee
+
+    assert referee.KEY_TRUTH_FIRES == topics.KEY_TRUTH_FIRES
+    assert referee.KEY_TRUTH_EVENTS == topics.KEY_TRUTH_EVENTS
