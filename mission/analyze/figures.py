@@ -192,17 +192,17 @@ def service_figure(log: RunLog, path: Path) -> Path:
     if tebs:
         n_bins = min(max(len(tebs) // 2, 5), 30)
         lo, hi = min(tebs), max(tebs)
-        if lo > 0 and hi / lo > 100:  # TEB spans decades (a fresh track vs a well-observed one)
-            ax2.hist(tebs, bins=np.geomspace(lo, hi * 1.001, n_bins + 1), color="tab:blue", alpha=0.8)
-            ax2.set_xscale("log")
-        else:
-            ax2.hist(tebs, bins=n_bins, color="tab:blue", alpha=0.8)
+        # TEB spans decades (a fresh track vs a well-observed one): bin log10 of it. (A log-scaled
+        # axis does the same but costs seconds of tick layout.)
+        as_log = lo > 0 and hi / lo > 100
+        ax2.hist(np.log10(tebs) if as_log else tebs, bins=n_bins, color="tab:blue", alpha=0.8)
         if log.scenario is not None:
-            ax2.axvline(log.scenario.mission.teb_radius_m ** 2, color="r", ls="--", label="E = radius^2")
+            e_m2 = log.scenario.mission.teb_radius_m ** 2
+            ax2.axvline(math.log10(e_m2) if as_log else e_m2, color="r", ls="--", label="E = radius^2")
             ax2.legend(fontsize=8)
+        ax2.set_xlabel("log10 TEB at dispatch (m^2)" if as_log else "TEB at dispatch (m^2)")
     else:
         _no_data(ax2, "TEB values")
-    ax2.set_xlabel("TEB at dispatch (m^2)")
     ax2.set_ylabel("points")
     ax2.set_title("Tracking-error bound at dispatch")
     return _save(fig, path)
