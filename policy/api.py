@@ -1,6 +1,7 @@
 """What the ground station uses: ``load_policy(spec, scenario).act(inp, rng) -> int``.
 
-``spec`` is ``"sartsa"`` (the shipped checkpoint for the paper scenario), a checkpoint path,
+``spec`` is ``"sartsa"`` (the shipped checkpoint ``checkpoints/sartsa_<scenario name>.pt`` when
+there is one for this scenario, else the paper scenario's; the map size must match), a checkpoint path,
 ``"myopic"``, ``"egreedy:EPS"`` or ``"coop"`` (our cooperative T_UB-aware heuristic). A missing
 or unreadable checkpoint raises :class:`PolicyError` naming the path.
 """
@@ -17,9 +18,10 @@ from .encoding import ObservationInput
 from .qnet import FactoredQNet, NumpyQ
 
 __all__ = ["PolicyError", "SartsaPolicy", "load_policy", "save_checkpoint", "load_checkpoint",
-           "DEFAULT_CHECKPOINT", "POLICY_NAMES"]
+           "DEFAULT_CHECKPOINT", "CHECKPOINT_DIR", "POLICY_NAMES"]
 
-DEFAULT_CHECKPOINT = Path(__file__).with_name("checkpoints") / "sartsa_paper.pt"
+CHECKPOINT_DIR = Path(__file__).with_name("checkpoints")
+DEFAULT_CHECKPOINT = CHECKPOINT_DIR / "sartsa_paper.pt"
 POLICY_NAMES = ("sartsa", "myopic", "egreedy:EPS", "coop", "<checkpoint path>")
 _FORMAT = "firefight-policy/sartsa-v1"
 
@@ -61,6 +63,7 @@ class SartsaPolicy:
         self.net, self.team, self.meta, self.name = net, team, meta or {}, name
         self._q = NumpyQ(net)
         self.n_cells = net.n_cells
+        self.last_q_values: np.ndarray | None = None
 
     def q_values(self, inp: ObservationInput) -> np.ndarray:
         from .sartsa import featurize
@@ -71,7 +74,9 @@ class SartsaPolicy:
         return self._q.q_all(f.obs_index, f.obs_value, f.g, f.cells, f.f)
 
     def act(self, inp: ObservationInput, rng: np.random.Generator) -> int:
-        return int(np.argmax(self.q_values(inp)))
+        q = self.q_values(inp)
+        self.last_q_values = q  # the ground station publishes these with each decision
+        return int(np.argmax(q))
 
 
 def load_policy(spec: str, scenario):
@@ -90,7 +95,8 @@ def load_policy(spec: str, scenario):
         except ValueError as exc:
             raise PolicyError(f"bad policy spec {spec!r}: {exc}") from None
     if s == "sartsa":
-        path = DEFAULT_CHECKPOINT
+        own = CHECKPOINT_DIR / f"sartsa_{scenario.name}.pt"
+        path = own if own.is_file() else DEFAULT_CHECKPOINT
     elif s.endswith(".pt") or "/" in s or Path(s).exists():
         path = Path(s)
     else:
@@ -98,8 +104,10 @@ def load_policy(spec: str, scenario):
     net, meta = load_checkpoint(path)
     cells = scenario.map.width_cells * scenario.map.height_cells
     if net.n_cells != cells:
-        raise PolicyError(f"checkpoint {path} was trained on a {net.n_cells}-cell map; "
-                          f"scenario {scenario.name!r} has {cells} cells")
+        shipped = ", ".join(sorted(p.name for p in CHECKPOINT_DIR.glob("*.pt")))
+        raise PolicyError(f"checkpoint {path} was trained on a {net.n_cells}-cell map; scenario "
+                          f"{scenario.name!r} has {cells} cells (shipped checkpoints: {shipped}; train one with "
+                          f"python -m policy.train --scenario {scenario.name} --out DIR)")
     return SartsaPolicy(net, team, meta, name="sartsa" if s == "sartsa" else Path(s).stem)
 
 

@@ -212,7 +212,8 @@ def _stats_section(res: dict, reference: str) -> list[str]:
 
 
 # ---------------------------------------------------------------------------------------- sweeps
-def run_sweep(base_scenario, name: str, trials: int, seed: int, episodes: int, out_dir: Path, quiet: bool) -> dict:
+def run_sweep(base_scenario, name: str, trials: int, seed: int, episodes: int, out_dir: Path, quiet: bool,
+              work_dir: Path | None = None) -> dict:
     """Train a fresh MA-SARTSA per configuration, then evaluate it; times per episode (Fig. 9, Tab. II/III)."""
     from .sartsa import TrainConfig
     from .train import train
@@ -222,7 +223,7 @@ def run_sweep(base_scenario, name: str, trials: int, seed: int, episodes: int, o
     rows = []
     for label, ov in SWEEPS[name]:
         sc = base_scenario.replace(**ov)
-        run_dir = out_dir / f"sweep_{name}" / label.replace(" ", "_").replace(",", "")
+        run_dir = (work_dir or out_dir) / f"sweep_{name}" / label.replace(" ", "_").replace(",", "")
         cfg = TrainConfig(episodes=episodes, seed=seed, eval_every=0)
         if not quiet:
             print(f"[{name}] {label}: training {episodes} episodes", flush=True)
@@ -271,6 +272,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", type=Path, default=None, help="write means, stds and per-trial values here")
     ap.add_argument("--sweep", choices=sorted(SWEEPS), default=None)
     ap.add_argument("--sweep-episodes", type=int, default=300, help="training episodes per sweep configuration")
+    ap.add_argument("--work-dir", type=Path, default=Path("logs/policy_sweeps"),
+                    help="where sweep training runs (checkpoints, metrics) go")
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
     cmd = "python -m policy.evaluate " + " ".join(sys.argv[1:] if argv is None else argv)
@@ -280,7 +283,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         sc = load_scenario(args.scenario)
         if args.sweep:
-            sw = run_sweep(sc, args.sweep, args.trials, args.seed, args.sweep_episodes, args.report, args.quiet)
+            sw = run_sweep(sc, args.sweep, args.trials, args.seed, args.sweep_episodes, args.report, args.quiet,
+                           args.work_dir)
             path = write_sweep_report(sw, args.report, cmd)
             data = sw
         else:
