@@ -239,6 +239,9 @@ def build_comparison(logs: list[RunLog], out_dir: str | Path,
     rows += [[s.label, s.unit] + [m.get(s.key) for _, _, m in runs] for s in METRICS]
     notes = [f"- `{log.mcap_path.stem}` is truncated: {log.status.detail}; analysed up to t = "
              f"{fmt(log.status.last_log_time_s)} s" for log in logs if log.status.truncated]
+    if len({(str(lb["scenario"]), str(lb["seed"])) for lb in labels}) > 1:
+        notes.append("- **The runs differ in scenario or seed**: their fires differ, so the numbers are not a "
+                     "like-for-like comparison of the policies.")
     text = ["# Comparison: " + " vs ".join(r[0] for r in runs), "", *notes, "",
             "Each column recomputed from that run's raw messages (definitions: docs/ANALYSIS.md).", "",
             _table(header, rows), "", "![metrics](figures/compare_metrics.png)", "",

@@ -432,6 +432,7 @@ def test_compare_two_policies_side_by_side(run, tmp_path):
             assert close(rows[s.label][i], ref[s.key]), (res.policy, s.key)
     for p in ("compare_metrics.png", "compare_reward.png"):
         assert_not_blank(out / "figures" / p)
+    assert "differ in scenario or seed" not in (out / "compare.md").read_text()
 
 
 def _file(d: Path, data: bytes) -> Path:
