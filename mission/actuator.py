@@ -22,10 +22,18 @@ __all__ = ["LinkActuator", "RecordingActuator"]
 
 log = logging.getLogger(__name__)
 
-_STREAMS_HZ = (  # message-rate requests on start (ArduPilot streams these anyway; we ask for our rates)
-    (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 5.0),
-    (mavlink.MAVLINK_MSG_ID_MISSION_CURRENT, 2.0),
+#: Message rates asked for on start (sim Hz). Position at 4 Hz is what the loop needs (a tanker
+#: moves 15 m between samples); the rest at 1 Hz: an as-fast-as-possible SITL multiplies every
+#: rate by its speed-up, and each packet is parsed and recorded (halving the traffic halved the
+#: receiver's CPU share and with it the decision latency's queue wait on a loaded machine).
+_STREAMS_HZ = (
+    (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 4.0),
+    (mavlink.MAVLINK_MSG_ID_MISSION_CURRENT, 1.0),
     (mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 1.0),
+    (mavlink.MAVLINK_MSG_ID_SYS_STATUS, 1.0),
+    (mavlink.MAVLINK_MSG_ID_ATTITUDE, 1.0),
+    (mavlink.MAVLINK_MSG_ID_VFR_HUD, 1.0),
+    (mavlink.MAVLINK_MSG_ID_GPS_RAW_INT, 1.0),
 )
 
 

@@ -9,6 +9,8 @@ ports from discovering each other.
 from __future__ import annotations
 
 import json
+import queue
+import threading
 from collections.abc import Callable
 
 import zenoh
@@ -34,9 +36,15 @@ def zenoh_config(listen: list[str] | None = None, connect: list[str] | None = No
 
 
 class Bus:
-    """One Zenoh session; ``publish`` JSON objects, ``subscribe`` to decoded ones."""
+    """One Zenoh session; ``publish`` JSON objects, ``subscribe`` to decoded ones.
 
-    def __init__(self, listen: list[str] | None = None, connect: list[str] | None = None):
+    ``background=True``: ``publish`` only queues; a publisher thread encodes and puts. A Zenoh put
+    from the mission loop took up to 175 ms on a loaded machine (the GIL handed back late), which
+    the decision latency must not pay.
+    """
+
+    def __init__(self, listen: list[str] | None = None, connect: list[str] | None = None,
+                 background: bool = False):
         listen = [DEFAULT_LISTEN] if listen is None else listen
         for ep in list(listen) + list(connect or []):
             if not isinstance(ep, str) or "/" not in ep:
@@ -49,16 +57,39 @@ class Bus:
         self._subs: list = []
         self.n_published = 0
         self.n_bad_samples = 0
+        self._q: queue.SimpleQueue | None = None
+        if background:
+            self._q = queue.SimpleQueue()
+            self._thread = threading.Thread(target=self._run, daemon=True, name="zenoh-pub")
+            self._thread.start()
 
-    def publish(self, key: str, payload: dict) -> str:
-        """Put one JSON sample (NaN -> null); returns the text sent."""
+    def _run(self) -> None:
+        while True:
+            item = self._q.get()
+            if item is None:
+                return
+            try:
+                self._put(*item)
+            except Exception:  # noqa: BLE001 - a failed put is a lost sample, not a dead publisher
+                self.n_bad_samples += 1
+
+    def publish(self, key: str, payload: dict) -> None:
+        """Put one JSON sample (NaN -> null), now or (``background``) soon."""
+        if self._q is not None:
+            self._q.put((key, payload))
+        else:
+            self._put(key, payload)
+
+    def _put(self, key: str, payload) -> None:
+        if key == "__flush__":
+            payload.set()
+            return
         text = dumps(payload)
         pub = self._publishers.get(key)
         if pub is None:
             pub = self._publishers[key] = self.session.declare_publisher(key)
         pub.put(text)
         self.n_published += 1
-        return text
 
     def subscribe(self, keyexpr: str, fn: Callable[[str, dict], None]) -> None:
         """``fn(key, obj)`` for every JSON object sample; other payloads are counted and dropped."""
@@ -76,7 +107,17 @@ class Bus:
 
         self._subs.append(self.session.declare_subscriber(keyexpr, on_sample))
 
+    def flush(self) -> None:
+        """Wait until everything queued so far has been put."""
+        if self._q is not None:
+            done = threading.Event()
+            self._q.put(("__flush__", done))
+            done.wait(5.0)
+
     def close(self) -> None:
+        if self._q is not None:
+            self._q.put(None)
+            self._thread.join(5.0)
         for s in self._subs:
             s.undeclare()
         for p in self._publishers.values():

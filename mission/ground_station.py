@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
+import gc
 import json
 import os
 import queue
@@ -142,7 +143,7 @@ class GroundStation:
         self.dir.mkdir(parents=True, exist_ok=True)
         (self.dir / "scenario.toml").write_text(scenario_to_toml(self.sc), encoding="utf-8")
         listen = self.args.zenoh_listen if self.args.zenoh_listen is not None else [DEFAULT_LISTEN]
-        self.bus = Bus(listen=listen, connect=self.args.zenoh_connect)
+        self.bus = Bus(listen=listen, connect=self.args.zenoh_connect, background=True)
         meta = {"run_id": self.run_id, "scenario": self.sc.name, "policy": self.policy.name, "seed": self.seed,
                 "started_utc": dt.datetime.now(dt.UTC).isoformat()}
         self.rec = Recorder(self.dir / f"{self.run_id}.mcap", metadata=meta)
@@ -172,8 +173,10 @@ class GroundStation:
         cmd += ["--max-sim-time", repr(self.max_sim_s + 60.0)]
         self._sitl_log = open(self.dir / "sitl.log", "wb")  # noqa: SIM115 - closed in _stop_sitl
         env = dict(os.environ, PYTHONUNBUFFERED="1")
+        # The SITL runs as fast as it can; at a lower CPU priority it cannot starve the mission loop
+        # (on a real system the vehicles' autopilots do not share the ground station's CPU).
         self.child = subprocess.Popen(cmd, stdout=self._sitl_log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                      start_new_session=True, env=env)
+                                      start_new_session=True, env=env, preexec_fn=lambda: os.nice(5))
 
     def _stop_sitl(self) -> None:
         if self.child is None:
@@ -241,6 +244,7 @@ class GroundStation:
         return None
 
     def _loop(self, progress: _Progress) -> tuple[bool, str]:
+        next_check = 0.0
         while True:
             try:
                 sysid, msg, wall = self._q.get(timeout=0.2)
@@ -250,6 +254,10 @@ class GroundStation:
                 self.core.feed(sysid, msg, wall)
                 if msg.get_type() == "GLOBAL_POSITION_INT":
                     self._publish_state(sysid)
+            now = time.monotonic()
+            if now < next_check:  # end conditions and the status line: 50 times a second is plenty
+                continue
+            next_check = now + 0.02
             end = self._end_reason()
             if end is not None:
                 return end
@@ -265,6 +273,10 @@ class GroundStation:
             self._open()
             print(f"run {self.run_id}: logging to {self.dir}", flush=True)
             self._wait_fleet()
+            # Long-lived objects (torch, numpy, the policy, pymavlink's tables) go to the permanent
+            # generation, so the collector's full passes during the mission scan only what is new.
+            gc.collect()
+            gc.freeze()
             finished, reason = self._loop(progress)
             code = 0 if finished else 1
         except KeyboardInterrupt:

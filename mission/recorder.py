@@ -11,12 +11,17 @@ Chunked (zstd) with a summary section and indexes when closed; a killed run stil
 readable file because the recorder closes the open chunk and flushes it to disk every
 ``flush_interval_s`` of wall time (a reader walking records front to back gets all but the last
 moments).
+
+Writing happens on the recorder's own thread: callers (the MAVLink receiver, the mission loop)
+only enqueue. With a shared lock, a caller waited for the other's chunk compression and disk
+write, up to 100 ms on a loaded machine, and that wait showed up in the decision latency.
 """
 
 from __future__ import annotations
 
 import base64
 import json
+import queue
 import threading
 import time
 from collections import Counter
@@ -67,7 +72,11 @@ def mavlink_record(t_s: float, sysid: int, msg, raw: bytes) -> dict:
 
 
 class Recorder:
-    """Thread-safe MCAP writer for one run; ``write(topic, payload)`` takes ``t`` from the payload."""
+    """MCAP writer for one run; ``write(topic, payload)`` takes ``t`` from the payload.
+
+    Thread-safe and non-blocking: payloads are queued and encoded/written by a writer thread;
+    ``close()`` drains the queue and writes the summary.
+    """
 
     def __init__(self, path: str | Path, *, metadata: dict | None = None, chunk_size: int = 256 * 1024,
                  flush_interval_s: float = 1.0):
@@ -76,7 +85,6 @@ class Recorder:
         self._f = open(self.path, "wb")  # noqa: SIM115 - closed in close()
         self._w = Writer(self._f, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._w.start(profile="", library="firefight-mission")
-        self._lock = threading.Lock()
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self.counts: Counter = Counter()
@@ -85,8 +93,11 @@ class Recorder:
         self._flush_interval_s = flush_interval_s
         self._last_flush = time.monotonic()
         self._closed = False
+        self._q: queue.SimpleQueue = queue.SimpleQueue()
         if metadata:
             self._w.add_metadata("run", {str(k): str(v) for k, v in metadata.items()})
+        self._thread = threading.Thread(target=self._run, daemon=True, name="mcap-writer")
+        self._thread.start()
 
     def _schema(self, name: str, data: bytes) -> int:
         sid = self._schemas.get(name)
@@ -106,29 +117,15 @@ class Recorder:
                                                                    schema_id=sid)
         return cid
 
+    # ---------------------------------------------------------------- callers
     def write(self, topic: str, payload: dict, t_s: float | None = None) -> None:
-        """Record one JSON payload; a payload that cannot be encoded is counted, never fatal."""
-        try:
-            data = dumps(payload).encode()
-        except (TypeError, ValueError):
-            self.n_rejected += 1
-            return
-        t = payload.get("t") if t_s is None else t_s
-        t_ns = int(max(0.0, float(t)) * 1e9) if isinstance(t, (int, float)) else self._last_t_ns
-        with self._lock:
-            if self._closed:
-                return
-            cid = self._channel(topic)
-            self._w.add_message(channel_id=cid, log_time=t_ns, data=data, publish_time=t_ns)
-            self.counts[topic] += 1
-            self._last_t_ns = max(self._last_t_ns, t_ns)
-            now = time.monotonic()
-            if now - self._last_flush >= self._flush_interval_s:
-                self._w.flush()  # closes the chunk: a killed run keeps everything up to here
-                self._last_flush = now
+        """Queue one JSON payload (encoded on the writer thread)."""
+        if not self._closed:
+            self._q.put(("json", topic, payload, t_s))
 
     def write_mavlink(self, direction: str, sysid: int, msg, raw: bytes, t_s: float) -> None:
-        self.write(topics.topic_mavlink(direction, sysid), mavlink_record(t_s, sysid, msg, raw))
+        if not self._closed:
+            self._q.put(("mav", direction, (sysid, msg, bytes(raw)), t_s))
 
     def write_location(self, state: dict) -> None:
         """The LocationFix of a VEHICLE_STATE payload (skipped until the vehicle has a position)."""
@@ -138,10 +135,56 @@ class Recorder:
         fix = location_fix(state["t"], state["sysid"], lat, lon, alt if alt is not None else 0.0)
         self.write(topics.topic_location(state["sysid"]), fix, t_s=state["t"])
 
-    def close(self) -> None:
-        with self._lock:
-            if self._closed:
+    # ---------------------------------------------------------------- writer thread
+    def _add(self, topic: str, payload: dict, t_s) -> None:
+        try:
+            data = dumps(payload).encode()
+        except (TypeError, ValueError):
+            self.n_rejected += 1
+            return
+        t = payload.get("t") if t_s is None else t_s
+        t_ns = int(max(0.0, float(t)) * 1e9) if isinstance(t, (int, float)) else self._last_t_ns
+        self._w.add_message(channel_id=self._channel(topic), log_time=t_ns, data=data, publish_time=t_ns)
+        self.counts[topic] += 1
+        self._last_t_ns = max(self._last_t_ns, t_ns)
+
+    def _run(self) -> None:
+        while True:
+            try:
+                item = self._q.get(timeout=0.2)
+            except queue.Empty:
+                item = None
+            if item is not None and item[0] == "stop":
                 return
-            self._closed = True
-            self._w.finish()
-            self._f.close()
+            if item is not None:
+                kind, a, b, t_s = item
+                try:
+                    if kind == "mav":
+                        sysid, msg, raw = b
+                        self._add(topics.topic_mavlink(a, sysid), mavlink_record(t_s, sysid, msg, raw), None)
+                    else:
+                        self._add(a, b, t_s)
+                except Exception:  # noqa: BLE001 - one bad record must not end the log
+                    self.n_rejected += 1
+            now = time.monotonic()
+            if now - self._last_flush >= self._flush_interval_s:
+                self._w.flush()  # closes the chunk: a killed run keeps everything up to here
+                self._last_flush = now
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self._q.put(("stop", None, None, None))
+        self._thread.join()
+        while True:  # anything queued after the stop marker
+            try:
+                kind, a, b, t_s = self._q.get_nowait()
+            except queue.Empty:
+                break
+            if kind == "json":
+                self._add(a, b, t_s)
+            elif kind == "mav":
+                self._add(topics.topic_mavlink(a, b[0]), mavlink_record(t_s, b[0], b[1], b[2]), None)
+        self._w.finish()
+        self._f.close()

@@ -33,10 +33,14 @@ class Scorer:
         self.t_out_all: float | None = None
         self.n_alive: int | None = None
         self.n_truth = 0
+        self.t_last = 0.0  # the referee's latest sim time
 
     def on_truth(self, key: str, obj: dict) -> None:
         with self._lock:
             self.n_truth += 1
+            t = obj.get("t")
+            if isinstance(t, (int, float)) and t > self.t_last:
+                self.t_last = float(t)
             if key.endswith("/fires"):
                 fires = obj.get("fires", [])
                 for f in fires:
@@ -93,7 +97,7 @@ class Scorer:
             n_total = len(self.fires) if self.fires else None
             n_out = sum(1 for e in self.events if e.get("kind") == "out")
             return {
-                "t": core.t_s, "scenario": self.sc.name, "policy": policy_name, "seed": int(seed),
+                "t": max(core.t_s, self.t_last), "scenario": self.sc.name, "policy": policy_name, "seed": int(seed),
                 "time_to_find_all_s": self.t_found_all, "time_to_extinguish_all_s": self.t_out_all,
                 "discounted_reward": self._reward(), "sorties": core.stats.sorties, "drops": core.stats.drops,
                 "t_ub_coverage": (sum(cover) / len(cover)) if cover else None,
