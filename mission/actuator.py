@@ -112,6 +112,15 @@ class LinkActuator:
 
         self._submit(sysid, run)
 
+    def stage(self, sysid: int, e_m: float, n_m: float, alt_m: float) -> None:
+        """GUIDED to a loiter point (ArduPlane loiters at a GUIDED target)."""
+        def run():
+            p = self._proxy(sysid)
+            p.set_mode(PlaneMode.GUIDED)
+            p.goto(e_m, n_m, alt_m)
+
+        self._submit(sysid, run)
+
     def hold(self, sysid: int, kind: str) -> None:
         mode = PlaneMode.LOITER if kind == "tanker" else CopterMode.LOITER
         self._submit(sysid, lambda: self._proxy(sysid).set_mode(mode))
@@ -142,3 +151,6 @@ class RecordingActuator:
 
     def hold(self, sysid, kind):
         self.calls.append(("hold", sysid, kind))
+
+    def stage(self, sysid, e_m, n_m, alt_m):
+        self.calls.append(("stage", sysid, round(e_m, 3), round(n_m, 3), alt_m))

@@ -60,6 +60,7 @@ class Actuator(Protocol):
 
     def start_scout(self, sysid: int, alt_m: float) -> None: ...
     def start_tanker(self, sysid: int, alt_m: float) -> None: ...
+    def stage(self, sysid: int, e_m: float, n_m: float, alt_m: float) -> None: ...
     def goto(self, sysid: int, e_m: float, n_m: float, alt_m: float) -> None: ...
     def fly_mission(self, sysid: int, items: list[MissionItem]) -> None: ...
     def hold(self, sysid: int, kind: str) -> None: ...
@@ -280,10 +281,10 @@ class MissionCore:
             self.scouts[sid] = ScoutTask(phase="takeoff", since_t=self._t)
             self.act.start_scout(sid, self.sc.scouts.altitude_m)
         for tid in tankers:
-            v = self.views[tid]
             self.tankers[tid] = _TankerView(loads_left=self.sc.tankers.capacity_drops,
-                                            staging_en=(v.e_m, v.n_m))
+                                            staging_en=self.staging_point(tankers.index(tid), len(tankers)))
             self.act.start_tanker(tid, self.sc.tankers.altitude_m)
+            self._stage(tid)
         self._window_end = self._t + self.window_s
 
     # ------------------------------------------------------------------ estimation
@@ -343,7 +344,7 @@ class MissionCore:
                     self._decide(sid)
         elif ph == "wait_tanker":
             self._follow(sid)
-            if self._t - task.since_t > 2 * self.sc.scouts.observe_time_s or self._free_tankers():
+            if self._t - task.since_t > self._max_tanker_wait_s() or self._free_tankers():
                 self._dispatch(sid)
         elif ph == "watch":
             self._follow(sid)
@@ -421,9 +422,24 @@ class MissionCore:
             "stage": "choose"})
 
     def _free_tankers(self) -> list[int]:
-        return [tid for tid, tv in self.tankers.items()
-                if tv.loads_left > 0 and (tv.task is None or tv.task.status in ("done", "aborted"))
-                and self.views[tid].link_ok]
+        """Tankers with retardant, no open task, a live link and back at their staging point
+        (from there a drop run's run-in is on the way in; see ``staging_point``)."""
+        near = 2.0 * self.turn_radius_m()
+        out = []
+        for tid, tv in self.tankers.items():
+            v = self.views[tid]
+            if tv.loads_left <= 0 or not v.link_ok or tv.reloading_since is not None:
+                continue
+            if tv.task is not None and tv.task.status not in ("done", "aborted"):
+                continue
+            if math.hypot(v.e_m - tv.staging_en[0], v.n_m - tv.staging_en[1]) <= near:
+                out.append(tid)
+        return out
+
+    def _max_tanker_wait_s(self) -> float:
+        """How long an observing scout waits for a tanker to get back to staging."""
+        r = self.turn_radius_m()
+        return max(2 * self.sc.scouts.observe_time_s, 2.0 * 9.0 * r / self.sc.tankers.cruise_speed_m_s)
 
     def _dispatch(self, sid: int) -> None:
         """After observing: ask the planner for a tanker and waypoints, hand the mission over."""
@@ -461,9 +477,8 @@ class MissionCore:
         radius = tks.cruise_speed_m_s ** 2 / (9.80665 * math.tan(math.radians(tks.bank_max_deg)))
         wps, rel_idx = drop_run((v.e_m, v.n_m, math.radians(v.heading_deg)), pts, radius,
                                 release_lead_m(tks.cruise_speed_m_s, tks.altitude_m))
-        last_load = tv.loads_left <= len(pts)
         items, releases = mission_items(self.frame, home, wps, rel_idx, tks.altitude_m,
-                                        end_en=None if last_load else tv.staging_en)
+                                        end_en=None)
         ids = tuple(sorted({i for p in pts for i in p.track_ids}))
         tk = TankerTask(task_id=len(self.tasks), tanker=tid, scout=sid, track_ids=ids, points=pts,
                         t_ub_s=plan.t_ub_s, guarantee=plan.guarantee, dispatched_t=self._t, releases=releases,
@@ -507,6 +522,26 @@ class MissionCore:
         if tk.drops_done == len(tk.releases) or not auto:
             self._finish_task(tk, "done" if tk.drops_done else "aborted")
 
+    def turn_radius_m(self) -> float:
+        tks = self.sc.tankers
+        return tks.cruise_speed_m_s ** 2 / (9.80665 * math.tan(math.radians(tks.bank_max_deg)))
+
+    def staging_point(self, k: int, n: int) -> tuple[float, float]:
+        """Where idle tankers loiter: towards the airbase, far enough out that a drop run's
+        straight run-in (``drop_run``) lies on the way in, so the flown path is about as long
+        as the planner's (tankers spread 20 degrees apart)."""
+        w, h = self.sc.map.width_m, self.sc.map.height_m
+        ce, cn = w / 2, h / 2
+        be, bn = self.sc.site.airbase_e_m - ce, self.sc.site.airbase_n_m - cn
+        base = math.atan2(be, bn) if math.hypot(be, bn) > 1.0 else math.radians(225.0)
+        ang = base + math.radians(20.0) * (k - (n - 1) / 2)
+        dist = 7.0 * self.turn_radius_m() + 0.5 * math.hypot(w, h)
+        return ce + dist * math.sin(ang), cn + dist * math.cos(ang)
+
+    def _stage(self, tid: int) -> None:
+        e, n = self.tankers[tid].staging_en
+        self.act.stage(tid, e, n, self.sc.tankers.altitude_m)
+
     def _check_reload(self, tid: int) -> None:
         """Reloaded when the autopilot says so (STATUSTEXT), or after the worst-case time."""
         tv, v = self.tankers[tid], self.views[tid]
@@ -517,6 +552,7 @@ class MissionCore:
         if said or self._t - tv.reloading_since > tk.reload_time_s + far_s + 300.0:
             tv.loads_left = tk.capacity_drops
             tv.reloading_since = None
+            self._stage(tid)
 
     def _record_drop(self, tk: TankerTask, v) -> None:
         tk.drops_done += 1
@@ -537,7 +573,7 @@ class MissionCore:
         self._publish_task(tk, **extra)
         tv = self.tankers[tk.tanker]
         if tv.loads_left > 0:
-            self.act.hold(tk.tanker, "tanker")
+            self._stage(tk.tanker)
         else:  # empty: the mission ends, the autopilot goes RTL and reloads at the airbase
             tv.reloading_since = self._t
 

@@ -47,6 +47,9 @@ def test_discovers_two_vehicles_with_state_in_enu(link, vehicles):
     fleet = link.wait_vehicles(2, timeout_s=5)
     assert [p.sysid for p in fleet] == [1, 2]
     scout, tanker = fleet
+    deadline = time.monotonic() + 3
+    while scout.battery_pct < 0 and time.monotonic() < deadline:  # SYS_STATUS follows the position
+        time.sleep(0.02)
     assert (scout.kind, tanker.kind) == ("scout", "tanker")
     assert scout.e_m == pytest.approx(n_e, abs=0.05) and scout.n_m == pytest.approx(n_n, abs=0.05)
     # GLOBAL_POSITION_INT vx is north, vy east (cm/s), vz down: ENU is (vy, vx, -vz)
