@@ -77,3 +77,25 @@ def test_ctrl_c_stops_the_sitl_child_and_leaves_a_complete_log(tmp_path, tcp_por
         assert reader.get_summary() is not None
         summaries = [json.loads(m.data) for _, ch, m in reader.iter_messages(topics=["/summary"])]
     assert summaries and summaries[-1]["reason"] == "interrupted" and not summaries[-1]["finished"]
+
+
+def test_mavlink_url_flies_vehicles_that_are_already_up(tmp_path, tcp_port):
+    """Without --sitl: the SITL is started by someone else; we join with --mavlink and fly."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        udp = s.getsockname()[1]
+    sitl = subprocess.Popen([PY, "-m", "sitl", "--scenario", "test", "--speedup", "20", "--base-port", "0",
+                             "--mavlink-out", f"udp:127.0.0.1:{udp}", "--zenoh-connect", f"tcp/127.0.0.1:{tcp_port}"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert "SITL ready" in sitl.stdout.readline()
+        r = _gs("--mavlink", f"udpin:127.0.0.1:{udp}", "--scenario", "test", "--policy", "myopic",
+                "--max-sim-time", "200", "--log-dir", str(tmp_path), "--zenoh-listen", f"tcp/127.0.0.1:{tcp_port}",
+                "--summary-json", str(tmp_path / "s.json"), timeout=120)
+    finally:
+        sitl.send_signal(signal.SIGINT)
+        sitl.wait(20)
+    assert r.returncode == 0, r.stderr[-1500:]
+    s = json.loads((tmp_path / "s.json").read_text())
+    assert s["reason"] in ("max sim time",) or s["reason"].startswith("all fires out")
+    assert s["decisions"] >= 2 and s["t"] >= 200.0
