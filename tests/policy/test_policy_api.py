@@ -39,7 +39,8 @@ def test_missing_and_corrupt_checkpoints_raise_policy_error_naming_the_path(tmp_
 
 
 def test_shipped_checkpoint_is_small_and_drives_the_paper_scenario():
-    assert DEFAULT_CHECKPOINT.is_file() and DEFAULT_CHECKPOINT.stat().st_size <= 20 * 2**20
+    assert DEFAULT_CHECKPOINT.is_file()
+    assert sum(p.stat().st_size for p in DEFAULT_CHECKPOINT.parent.glob("*")) <= 20 * 2**20  # all shipped
     sc = load_scenario("paper")
     pol = load_policy("sartsa", sc)
     assert pol.meta["scenario_name"] == "paper" and pol.meta["episodes_done"] >= 1
