@@ -106,44 +106,59 @@ def _throughput(packets: list, reps: int) -> tuple[float, float]:
 def run(quick: bool = False) -> str:
     scenario = "test" if quick else "demo"
     policy, note = _pick_policy(scenario)
-    with tempfile.TemporaryDirectory() as d:
-        summary, decisions, packets, wall = _mission(scenario, policy, Path(d), "30" if quick else None)
-    choose = np.array([x["latency_ms"] for x in decisions if x.get("stage") == "choose"])
-    queue = np.array([x.get("queue_ms", 0.0) for x in decisions if x.get("stage") == "choose"])
-    dispatch = np.array([x["latency_ms"] for x in decisions if x.get("stage") == "dispatch"])
+    n_runs = 1 if quick else 3
+    per_run, packets, walls, sims, outs = [], [], [], [], []
+    for _ in range(n_runs):
+        with tempfile.TemporaryDirectory() as d:
+            summary, decisions, pk, wall = _mission(scenario, policy, Path(d), "30" if quick else None)
+        choose = [x for x in decisions if x.get("stage") == "choose"]
+        lat = np.array([x["latency_ms"] for x in choose])
+        queue = np.array([x.get("queue_ms", 0.0) for x in choose])
+        disp = np.array([x["latency_ms"] for x in decisions if x.get("stage") == "dispatch"])
+        per_run.append({"lat": lat, "queue": queue, "compute": lat - queue, "disp": disp})
+        packets, walls, sims = pk, walls + [wall], sims + [summary["t"]]
+        outs.append(f"{summary['fires_out']}/{summary['fires_total']}")
     sample = packets if quick else packets[:40_000]
     ours, bare = _throughput(sample, 2 if quick else 5)
-    live_rate = len(packets) / wall
+    live_rate = len(packets) / walls[-1]
 
-    def pct(a, q):
-        return f"{np.percentile(a, q):.2f}" if a.size else "n/a"
+    def med(key, q):
+        vals = [np.percentile(r[key], q) for r in per_run if r[key].size]
+        return statistics.median(vals) if vals else float("nan")
 
     rows = [
-        ("decision latency (idle telemetry -> GUIDED command), ms", pct(choose, 50), pct(choose, 99),
-         f"{choose.size} decisions"),
-        ("  of which queue wait (receiver -> mission loop), ms", pct(queue, 50), pct(queue, 99), ""),
-        ("dispatch (planner + mission hand-over), ms", pct(dispatch, 50), pct(dispatch, 99),
-         f"{dispatch.size} dispatches"),
+        ("decision latency: idle telemetry -> GUIDED command sent", "lat"),
+        ("  of which queue wait (receiver thread -> mission loop)", "queue"),
+        ("  of which decision compute (baseline: no I/O, no queue)", "compute"),
+        ("dispatch: planner + mission hand-over to the tanker's worker", "disp"),
     ]
+    n_dec = sum(r["lat"].size for r in per_run)
     lines = [
         "## mission (ground station)",
         "",
-        "`python -m benchmarks mission` -- one whole SITL mission "
-        f"(`{scenario}`, policy `{policy}`{note}): "
-        f"{summary['t']:.0f} s sim in {wall:.0f} s wall, {summary['fires_out']}/{summary['fires_total']} fires out, "
-        f"{summary['sorties']} sorties, {len(packets)} MAVLink packets recorded ({live_rate:.0f}/s live).",
+        f"`python -m benchmarks mission` -- {n_runs} whole SITL mission(s) (`{scenario}`, policy `{policy}`{note}, "
+        f"the ground station's default SITL speed-up): median {statistics.median(sims):.0f} s sim in "
+        f"{statistics.median(walls):.0f} s wall, fires out {', '.join(outs)}; {n_dec} decisions. "
+        "Figures are medians over the runs of each run's "
+        "p50/p99; the ratio compares the whole latency with its compute part (same runs).",
         "",
-        "| what | p50 | p99 | n |",
-        "|---|---:|---:|---|",
-    ] + [f"| {a} | {b} | {c} | {n} |" for a, b, c, n in rows] + [
+        "| ms | p50 | p99 | p99 / compute p99 |",
+        "|---|---:|---:|---:|",
+    ]
+    base99 = med("compute", 99)
+    for label, key in rows:
+        lines.append(f"| {label} | {med(key, 50):.2f} | {med(key, 99):.2f} | {med(key, 99) / base99:.1f} |")
+    lines += [
         "",
         "Goal: decision latency p99 <= 50 ms.",
+        "",
+        f"MCAP writing: the last run's {len(sample)} recorded vehicle packets written again, median of repetitions.",
         "",
         "| MCAP writing (same packets, same run) | messages/s (median) | ratio |",
         "|---|---:|---:|",
         f"| `mcap.writer.Writer` alone, payloads pre-encoded (baseline) | {bare:,.0f} | 1.00 |",
-        f"| `mission.recorder.Recorder.write_mavlink` (to_dict + JSON + base64 + lock + chunked zstd) | {ours:,.0f} | "
+        f"| `mission.recorder.Recorder.write_mavlink` (to_dict + JSON + base64 + queue + chunked zstd) | {ours:,.0f} | "
         f"{ours / bare:.2f} |",
-        f"| needed live in this run | {live_rate:,.0f} | {live_rate / bare:.3f} |",
+        f"| needed live in that mission (packets / wall s) | {live_rate:,.0f} | {live_rate / bare:.3f} |",
     ]
     return "\n".join(lines)

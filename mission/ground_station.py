@@ -43,6 +43,9 @@ from .score import Scorer
 __all__ = ["main", "GroundStation", "build_parser", "run_id_for"]
 
 
+DEFAULT_SITL_SPEEDUP = 20.0
+
+
 class StartError(RuntimeError):
     """The SITL child or the vehicles did not come up."""
 
@@ -54,7 +57,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--mavlink", default=None, help="without --sitl: link URL (default udpin:127.0.0.1:14550)")
     ap.add_argument("--scenario", default="demo", help="shipped scenario name or TOML path")
     ap.add_argument("--policy", default="sartsa", help="sartsa | myopic | egreedy:EPS | checkpoint file")
-    ap.add_argument("--speedup", type=float, default=None, help="SITL pacing (0 = as fast as it goes)")
+    ap.add_argument("--speedup", type=float, default=None,
+                    help=f"SITL pacing, sim s per wall s (0 = as fast as it goes; default the scenario's, or "
+                         f"{DEFAULT_SITL_SPEEDUP:g} when that is 0)")
     ap.add_argument("--seed", type=int, default=None)
     ap.add_argument("--log-dir", default="logs")
     ap.add_argument("--zenoh-listen", action="append", default=None, help=f"default {DEFAULT_LISTEN}")
@@ -166,8 +171,7 @@ class GroundStation:
     def _start_sitl(self, port: int, zenoh_listen: list[str]) -> None:
         cmd = [sys.executable, "-m", "sitl", "--scenario", str(self.dir / "scenario.toml"),
                "--mavlink-out", f"udp:127.0.0.1:{port}", "--seed", str(self.seed), "--base-port", "0"]
-        if self.args.speedup is not None:
-            cmd += ["--speedup", repr(self.args.speedup)]
+        cmd += ["--speedup", repr(self.sitl_speedup())]
         if zenoh_listen:
             cmd += ["--zenoh-connect", zenoh_listen[0].replace("0.0.0.0", "127.0.0.1")]
         cmd += ["--max-sim-time", repr(self.max_sim_s + 60.0)]
@@ -177,6 +181,14 @@ class GroundStation:
         # (on a real system the vehicles' autopilots do not share the ground station's CPU).
         self.child = subprocess.Popen(cmd, stdout=self._sitl_log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                       start_new_session=True, env=env, preexec_fn=lambda: os.nice(5))
+
+    def sitl_speedup(self) -> float:
+        """``--speedup``, else the scenario's, but never "as fast as it goes" by default: every
+        packet costs the ground station CPU, so the SITL's speed is the ground station's load.
+        At 70x (what the demo reaches alone) the decision latency's p99 was ~100 ms; at 20x ~9 ms."""
+        if self.args.speedup is not None:
+            return self.args.speedup
+        return self.sc.sim.speedup if self.sc.sim.speedup > 0 else DEFAULT_SITL_SPEEDUP
 
     def _stop_sitl(self) -> None:
         if self.child is None:
@@ -213,7 +225,7 @@ class GroundStation:
             return
         last_sim, last_wall = self._last_state_pub.get(sysid, (-1e9, -1e9))
         now = time.monotonic()
-        if view.t_s - last_sim < 0.25 and now - last_wall < 0.2:
+        if view.t_s - last_sim < 0.5 and now - last_wall < 0.2:
             return
         self._last_state_pub[sysid] = (view.t_s, now)
         state = view.state_dict()
