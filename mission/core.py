@@ -403,7 +403,8 @@ class MissionCore:
         self.stats.decisions += 1
         if opt.kind == "explore":
             self.stats.explore += 1
-            leg = self.sweep.next_leg(self.scout_ids.index(sid), (self.views[sid].e_m, self.views[sid].n_m))
+            v = self.views[sid]
+            leg = self.sweep.next_leg(self.scout_ids.index(sid), (v.e_m, v.n_m), t_s=self._t)
             self._fly(sid, leg, "explore", track_id=None)
         else:
             self.stats.exploit += 1
@@ -595,7 +596,8 @@ class MissionCore:
             return False
         if any(t.status not in ("done", "aborted") for t in self.tasks):
             return False
-        return self.sweep.all_covered_since(self.tracker.t_s if self.tracker.removed else 0.0)
+        last_gone = max((t for t, _, _ in self.tracker.removed), default=0.0)
+        return self.sweep.all_covered_since(last_gone)
 
     def mode_names(self) -> dict[int, str]:
         return {sid: v.mode for sid, v in sorted(self.views.items())}

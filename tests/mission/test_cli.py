@@ -99,3 +99,29 @@ def test_mavlink_url_flies_vehicles_that_are_already_up(tmp_path, tcp_port):
     s = json.loads((tmp_path / "s.json").read_text())
     assert s["reason"] in ("max sim time",) or s["reason"].startswith("all fires out")
     assert s["decisions"] >= 2 and s["t"] >= 200.0
+
+
+@pytest.mark.slow
+def test_without_any_truth_the_team_finishes_on_its_own_belief(tmp_path, tcp_port):
+    """SITL without a referee channel: nothing to score, but the mission still ends because the
+    team's own picture (no track left after a full sweep) says every fire is out, and the SITL's
+    own count agrees."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        udp = s.getsockname()[1]
+    sitl = subprocess.Popen([PY, "-m", "sitl", "--scenario", "test", "--speedup", "30", "--base-port", "0",
+                             "--mavlink-out", f"udp:127.0.0.1:{udp}", "--no-zenoh"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert "SITL ready" in sitl.stdout.readline()
+        r = _gs("--mavlink", f"udpin:127.0.0.1:{udp}", "--scenario", "test", "--policy", "myopic",
+                "--max-sim-time", "1700", "--log-dir", str(tmp_path), "--zenoh-listen", f"tcp/127.0.0.1:{tcp_port}",
+                "--summary-json", str(tmp_path / "s.json"), timeout=200)
+    finally:
+        sitl.send_signal(signal.SIGINT)
+        rest = sitl.communicate(timeout=30)[0]
+    assert r.returncode == 0, r.stderr[-1500:]
+    s = json.loads((tmp_path / "s.json").read_text())
+    assert s["reason"] == "all fires out (team's belief)" and s["truth_samples"] == 0
+    done = json.loads(rest.split("SITL done: ", 1)[1].splitlines()[0])
+    assert done["fires_out"] == done["fires_born"] == 2

@@ -1,0 +1,93 @@
+"""Pieces of the mission core checked against independent computations."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from mission.core import drop_run, mission_items, release_lead_m
+from mission.sweep import SweepPlan
+from planner.types import DropPoint
+from sitl.geo import LocalFrame
+from sitl.scenario import load_scenario
+from sitl.vehicle_api import DROP_SERVO_CHANNEL, DROP_SERVO_PWM_RELEASE
+
+
+def test_release_lead_matches_a_numerical_fall_with_drag():
+    """Integrate the same model (free fall, horizontal speed decaying with tau) step by step."""
+    v0, h, tau, dt = 60.0, 120.0, 1.2, 1e-4
+    x = z = 0.0
+    vx = v0
+    vz = 0.0
+    while z < h:
+        x += vx * dt
+        vx -= vx / tau * dt
+        vz += 9.80665 * dt
+        z += vz * dt
+    assert release_lead_m(v0, h, tau) == pytest.approx(x, rel=1e-3)
+
+
+def test_drop_run_puts_entries_and_release_on_the_planned_line():
+    pts = [DropPoint(e_m=100.0, n_m=200.0, track_ids=(1,), arrival_bound_s=30.0, teb=0.5,
+                     heading_rad=math.radians(60)),
+           DropPoint(e_m=400.0, n_m=-50.0, track_ids=(2, 3), arrival_bound_s=60.0, teb=0.7,
+                     heading_rad=math.radians(200))]
+    wps, rel = drop_run((0.0, 0.0, 0.0), pts, radius_m=400.0, lead_m=66.0)
+    assert len(rel) == 2 and rel[-1] == len(wps) - 1
+    start = 0
+    for p, r in zip(pts, rel):
+        u = np.array([math.sin(p.heading_rad), math.cos(p.heading_rad)])
+        aim = np.array([p.e_m, p.n_m])
+        seg = np.array(wps[start:r + 1])
+        d = seg - aim
+        along, cross = d @ u, d @ np.array([u[1], -u[0]])
+        assert np.allclose(cross, 0.0, atol=1e-9)  # every run-in waypoint on the line through the aim
+        assert along[-1] == pytest.approx(-66.0)  # release one throw before the aim
+        assert np.all(np.diff(along) > 0)  # flown towards the aim, in order
+        assert -along[0] == pytest.approx(66.0 + 6 * 400.0)
+        start = r + 1
+
+
+def test_mission_items_follow_ardupilot_conventions():
+    frame = LocalFrame(-35.0, 149.0, 584.0)
+    wps = [(0.0, 0.0), (100.0, 0.0), (200.0, 0.0), (300.0, 50.0)]
+    items, releases = mission_items(frame, (-500.0, 20.0), wps, [2, 3], alt_m=120.0, end_en=(0.0, -900.0))
+    assert [it.seq for it in items] == list(range(len(items)))
+    assert sum(it.current for it in items) == 1 and items[1].current == 1
+    lat0, lon0, _ = frame.to_latlon(-500.0, 20.0)
+    assert (items[0].command, items[0].x, items[0].y) == (16, round(lat0 * 1e7), round(lon0 * 1e7))  # home
+    assert releases == [4, 6]
+    for r in releases:
+        rel_wp, servo = items[r - 1], items[r]
+        assert rel_wp.command == 16 and 0 < rel_wp.param2 <= 5.0  # tight acceptance: the finish line triggers
+        assert (servo.command, servo.param1, servo.param2) == (183, DROP_SERVO_CHANNEL, DROP_SERVO_PWM_RELEASE)
+    e, n, _ = frame.to_enu(items[-1].x * 1e-7, items[-1].y * 1e-7)
+    assert (e, n) == (pytest.approx(0.0, abs=0.02), pytest.approx(-900.0, abs=0.02))
+
+
+@pytest.mark.parametrize("scenario", ["test", "demo"])
+def test_explore_legs_cover_every_cell_of_each_chunk(scenario):
+    """Fly the legs (straight lines at scout speed) and check, cell by cell, that the camera's
+    policy-level FOV box passed over every cell of the map within one loop of every chunk."""
+    sc = load_scenario(scenario)
+    n = sc.scouts.count
+    plan = SweepPlan.from_scenario(sc, n)
+    cell = sc.map.cell_size_m
+    seen = np.zeros((sc.map.height_cells, sc.map.width_cells), dtype=bool)
+    half = sc.scouts.fov_cells // 2
+    for k in range(n):
+        pos = plan._xy(k, 0)
+        for _ in range(10_000):
+            loops = len(plan.loops[k])
+            end = np.array(plan.next_leg(k, pos, t_s=1.0))
+            for s in np.linspace(0.0, 1.0, 50):
+                ix, iy = ((pos + s * (end - pos)) // cell).astype(int)
+                seen[max(iy - half, 0):iy + half + 1, max(ix - half, 0):ix + half + 1] = True
+            pos = end
+            if len(plan.loops[k]) > loops:
+                break
+        assert plan.loops[k], "chunk never completed"
+    assert seen.all()
+    assert plan.all_covered_since(0.0) and not plan.all_covered_since(0.5)
