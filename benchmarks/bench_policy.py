@@ -22,7 +22,7 @@ PAPER_PRED_S, PAPER_TRAIN_S = 0.187, 1.7816
 def _prediction(sc, n: int) -> tuple[list[float], list[float], list[float], int]:
     from policy.api import load_policy
     from policy.core import FirefightCore
-    from policy.sartsa import featurize
+    from policy.sartsa import featurize_for
 
     pol = load_policy("sartsa", sc)
     core = FirefightCore(sc)
@@ -34,7 +34,7 @@ def _prediction(sc, n: int) -> tuple[list[float], list[float], list[float], int]
         while not core.done:
             inp = core.observation_input()
             t0 = time.perf_counter()
-            f = featurize(inp, pol.team)
+            f = featurize_for(pol.net, inp, pol.team)
             t1 = time.perf_counter()
             q = pol._q.q_all(f.obs_index, f.obs_value, f.g, f.cells, f.f)
             a = int(np.argmax(q))
@@ -62,18 +62,17 @@ def _training(sc, n: int) -> float:
 def _factored_vs_dense(sc, reps: int) -> tuple[float, float, float, int]:
     from policy.api import load_policy
     from policy.core import FirefightCore
-    from policy.encoding import K_MAPS
-    from policy.qnet import dense_first_layer, dense_forward, dense_input
-    from policy.sartsa import featurize
+    from policy.qnet import dense_first_layer, dense_forward, dense_input_rows
+    from policy.sartsa import featurize_for
 
     pol = load_policy("sartsa", sc)
     core = FirefightCore(sc)
     core.reset(30_000_100)
     while len(core.tracks) < 20 and not core.done:  # a mid-episode decision with many known fires
         core.step(0)
-    f = featurize(core.observation_input(), pol.team)
-    net, nc = pol.net, pol.net.n_cells
-    x = torch.from_numpy(np.stack([dense_input(nc, K_MAPS, f.obs_index, f.obs_value, f.g, int(c), f.f[k])
+    f = featurize_for(pol.net, core.observation_input(), pol.team)
+    net = pol.net
+    x = torch.from_numpy(np.stack([dense_input_rows(net.n_obs, net.n_act, f.obs_index, f.obs_value, f.g, c, f.f[k])
                                    for k, c in enumerate(f.cells)]))
     args = [torch.from_numpy(a) for a in (f.obs_index, f.obs_value, f.g, f.cells, f.f)]
 
@@ -92,7 +91,7 @@ def _factored_vs_dense(sc, reps: int) -> tuple[float, float, float, int]:
         same = torch.allclose(dense_forward(net, x), net.q_all(*args), atol=1e-5)
     fact_np = med(lambda: pol._q.q_all(f.obs_index, f.obs_value, f.g, f.cells, f.f))
     assert same, "factored and dense Q differ"
-    return dense, fact_t, fact_np, len(f.cells)
+    return dense, fact_t, fact_np, len(f.cells), x.shape[1], net.encoder
 
 
 def run(quick: bool = False) -> str:
@@ -103,7 +102,7 @@ def run(quick: bool = False) -> str:
     n_pred, n_train, reps = (3, 8, 5) if quick else (20, 60, 30)
     per_ep, q_only, walls, dec = _prediction(sc, n_pred)
     train_s = _training(sc, n_train)
-    dense, fact_t, fact_np, n_cand = _factored_vs_dense(sc, reps)
+    dense, fact_t, fact_np, n_cand, width, encoder = _factored_vs_dense(sc, reps)
     p_med, q_med, w_med = statistics.median(per_ep), statistics.median(q_only), statistics.median(walls)
     lines = [
         "## policy",
@@ -125,7 +124,8 @@ def run(quick: bool = False) -> str:
         "",
         "| method | time [ms] | dense / method |",
         "|---|---|---|",
-        f"| dense forward, torch (50 013-wide input per candidate, W assembled once) | {1e3 * dense:.3f} | 1.0x |",
+        f"| dense forward, torch ({width}-wide input per candidate, encoder {encoder}, W assembled once) "
+        f"| {1e3 * dense:.3f} | 1.0x |",
         f"| factored, torch (`FactoredQNet.q_all`) | {1e3 * fact_t:.3f} | {dense / fact_t:.1f}x |",
         f"| factored, numpy (`NumpyQ.q_all`, used for acting) | {1e3 * fact_np:.3f} | {dense / fact_np:.1f}x |",
     ]

@@ -66,11 +66,13 @@ class SartsaPolicy:
         self.last_q_values: np.ndarray | None = None
 
     def q_values(self, inp: ObservationInput) -> np.ndarray:
-        from .sartsa import featurize
+        from .sartsa import featurize_for
 
         if inp.map.n_cells != self.n_cells:
             raise PolicyError(f"policy was trained on {self.n_cells} cells, the map has {inp.map.n_cells}")
-        f = featurize(inp, self.team)
+        f = featurize_for(self.net, inp, self.team)
+        if len(f.obs_index) and int(f.obs_index.max()) >= self.net.n_obs:  # same cell count, other map shape
+            raise PolicyError(f"policy's {self.net.encoder} input has {self.net.n_obs} entries; this map needs more")
         return self._q.q_all(f.obs_index, f.obs_value, f.g, f.cells, f.f)
 
     def act(self, inp: ObservationInput, rng: np.random.Generator) -> int:

@@ -8,6 +8,11 @@ one-hot action map, action features). The first layer is split by input part,
 * ``W_a[:, cell(a)]`` is one embedding row (row ``n_cells`` is the explore all-zero map, fixed 0),
 * all ``l + 1`` candidates of one decision share ``W_o o + W_g g + b``, computed once.
 
+The same class serves both encoders (``policy.relative``): ``landscape-v1`` (k maps of the full
+grid, one action row per candidate) and ``coarse-relative-v2`` (``n_obs_inputs`` coarse/egocentric
+inputs, ``action_slots = 2`` active action rows per candidate, summed: still one linear layer over
+a multi-hot action map). ``cells`` is ``(B,)`` for one slot or ``(B, slots)``; -1 = no row.
+
 :func:`dense_forward` is the plain dense forward of the same weights (for tests and the benchmark);
 :class:`NumpyQ` is a float32 numpy copy used for acting (faster than torch for tiny batches).
 """
@@ -18,18 +23,22 @@ import numpy as np
 import torch
 from torch import nn
 
-__all__ = ["FactoredQNet", "NumpyQ", "dense_forward", "dense_first_layer", "dense_input"]
+__all__ = ["FactoredQNet", "NumpyQ", "dense_forward", "dense_first_layer", "dense_input", "dense_input_rows"]
 
 
 class FactoredQNet(nn.Module):
     def __init__(self, n_cells: int, k_maps: int, n_global: int, n_action_features: int,
-                 hidden1: int = 128, hidden2: int = 32):
+                 hidden1: int = 128, hidden2: int = 32, encoder: str = "landscape-v1", n_obs_inputs: int = 0,
+                 n_action_rows: int = 0, action_slots: int = 1, pool_cells: int = 1):
         super().__init__()
-        self.n_cells, self.k_maps = n_cells, k_maps
+        self.n_cells, self.k_maps = n_cells, k_maps  # n_cells: the MAP's cells (checked against the scenario)
         self.n_global, self.n_action_features = n_global, n_action_features
         self.hidden1, self.hidden2 = hidden1, hidden2
-        self.obs = nn.EmbeddingBag(k_maps * n_cells, hidden1, mode="sum", sparse=True)
-        self.act = nn.Embedding(n_cells + 1, hidden1, padding_idx=n_cells, sparse=True)
+        self.encoder, self.action_slots, self.pool_cells = encoder, action_slots, pool_cells
+        self.n_obs = n_obs_inputs or k_maps * n_cells
+        self.n_act = n_action_rows or n_cells  # row n_act = "no action cell" (explore), fixed 0
+        self.obs = nn.EmbeddingBag(self.n_obs, hidden1, mode="sum", sparse=True)
+        self.act = nn.Embedding(self.n_act + 1, hidden1, padding_idx=self.n_act, sparse=True)
         self.glob = nn.Linear(n_global, hidden1)  # carries the first layer's bias
         self.afeat = nn.Linear(n_action_features, hidden1, bias=False)
         self.l2 = nn.Linear(hidden1, hidden2)
@@ -37,44 +46,58 @@ class FactoredQNet(nn.Module):
         with torch.no_grad():  # a dense layer's fan-in is huge; sparse inputs need visible weights
             self.obs.weight.normal_(0.0, 0.02)
             self.act.weight.normal_(0.0, 0.02)
-            self.act.weight[n_cells].zero_()
+            self.act.weight[self.n_act].zero_()
+            if encoder != "landscape-v1":
+                # measured on the 2000-episode v1 run: rarely visited action rows keep their random init and
+                # move Q by ~0.0035 (std over cells), 3x the learned cost of 100 s more travel; start at 0
+                self.act.weight.zero_()
 
     def arch(self) -> dict:
         return dict(n_cells=self.n_cells, k_maps=self.k_maps, n_global=self.n_global,
-                    n_action_features=self.n_action_features, hidden1=self.hidden1, hidden2=self.hidden2)
+                    n_action_features=self.n_action_features, hidden1=self.hidden1, hidden2=self.hidden2,
+                    encoder=self.encoder, n_obs_inputs=self.n_obs, n_action_rows=self.n_act,
+                    action_slots=self.action_slots, pool_cells=self.pool_cells)
+
+    def _act_rows(self, cells: torch.Tensor) -> torch.Tensor:
+        """Sum of the candidates' action rows; -1 entries map to the fixed zero row."""
+        cells = torch.where(cells < 0, torch.full_like(cells, self.n_act), cells)
+        e = self.act(cells)
+        return e.sum(dim=-2) if cells.dim() == 2 else e
 
     def _head(self, h1: torch.Tensor) -> torch.Tensor:
         return self.l3(torch.relu(self.l2(torch.relu(h1)))).squeeze(-1)
 
     def forward(self, obs_index, obs_offsets, obs_value, g, cells, f) -> torch.Tensor:
         """Batch of B (observation, action) pairs -> B Q-values. ``cells`` uses -1 for explore."""
-        cells = torch.where(cells < 0, torch.full_like(cells, self.n_cells), cells)
         h1 = (self.obs(obs_index, obs_offsets, per_sample_weights=obs_value) + self.glob(g)
-              + self.act(cells) + self.afeat(f))
+              + self._act_rows(cells) + self.afeat(f))
         return self._head(h1)
 
     def q_all(self, obs_index, obs_value, g, cells, f) -> torch.Tensor:
         """All l + 1 candidates of ONE observation: shared part once, then one row each."""
         offs = torch.zeros(1, dtype=torch.long)
         base = self.obs(obs_index, offs, per_sample_weights=obs_value) + self.glob(g.unsqueeze(0))
-        cells = torch.where(cells < 0, torch.full_like(cells, self.n_cells), cells)
-        return self._head(base + self.act(cells) + self.afeat(f))
+        return self._head(base + self._act_rows(cells) + self.afeat(f))
 
 
 def dense_input(n_cells: int, k_maps: int, obs_index, obs_value, g, cell: int, f) -> np.ndarray:
-    """The concatenated dense input ``[o_maps; g; a_map; f_a]`` of one pair."""
-    o = np.zeros(k_maps * n_cells, dtype=np.float32)
+    """The concatenated dense input ``[o_maps; g; a_map; f_a]`` of one pair (landscape-v1 sizes)."""
+    return dense_input_rows(k_maps * n_cells, n_cells, obs_index, obs_value, g, cell, f)
+
+
+def dense_input_rows(n_obs: int, n_act: int, obs_index, obs_value, g, rows, f) -> np.ndarray:
+    """Dense ``[o; g; a; f_a]`` with a multi-hot action part (one 1 per non-negative entry of ``rows``)."""
+    o = np.zeros(n_obs, dtype=np.float32)
     np.add.at(o, np.asarray(obs_index), obs_value)  # a repeated index adds, as in the EmbeddingBag
-    a = np.zeros(n_cells, dtype=np.float32)
-    if cell >= 0:
-        a[cell] = 1.0
+    a = np.zeros(n_act, dtype=np.float32)
+    r = np.atleast_1d(np.asarray(rows))
+    a[r[r >= 0]] = 1.0
     return np.concatenate([o, np.asarray(g, np.float32), a, np.asarray(f, np.float32)])
 
 
 def dense_first_layer(net: FactoredQNet) -> torch.Tensor:
-    """The first layer's full ``(hidden1, k w h + G + w h + F)`` weight matrix of the dense network."""
-    n = net.n_cells
-    return torch.cat([net.obs.weight.T, net.glob.weight, net.act.weight[:n].T, net.afeat.weight], dim=1)
+    """The first layer's full ``(hidden1, n_obs + G + n_act + F)`` weight matrix of the dense network."""
+    return torch.cat([net.obs.weight.T, net.glob.weight, net.act.weight[:net.n_act].T, net.afeat.weight], dim=1)
 
 
 def dense_forward(net: FactoredQNet, x: torch.Tensor, w1: torch.Tensor | None = None) -> torch.Tensor:
@@ -95,11 +118,12 @@ class NumpyQ:
         self.w_f = sd["afeat.weight"].T.copy()
         self.w2, self.b2 = sd["l2.weight"].T.copy(), sd["l2.bias"]
         self.w3, self.b3 = sd["l3.weight"][0].copy(), float(sd["l3.bias"][0])
-        self.n_cells = net.n_cells
+        self.n_cells, self.n_act = net.n_cells, net.n_act
 
     def q_all(self, obs_index, obs_value, g, cells, f) -> np.ndarray:
         base = obs_value @ self.w_obs[obs_index] + g @ self.w_g + self.b1
-        rows = np.where(cells < 0, self.n_cells, cells)
-        h1 = np.maximum(base + self.w_act[rows] + f @ self.w_f, 0.0)
+        rows = np.where(cells < 0, self.n_act, cells)
+        a = self.w_act[rows]
+        h1 = np.maximum(base + (a.sum(axis=1) if rows.ndim == 2 else a) + f @ self.w_f, 0.0)
         h2 = np.maximum(h1 @ self.w2 + self.b2, 0.0)
         return h2 @ self.w3 + self.b3

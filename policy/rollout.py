@@ -12,7 +12,7 @@ import time
 import numpy as np
 
 from .core import EpisodeMetrics, FirefightCore
-from .sartsa import REWARD_SCALE, Features, featurize
+from .sartsa import REWARD_SCALE, Features
 
 __all__ = ["run_policy_episode", "run_learning_episode"]
 
@@ -50,7 +50,7 @@ def run_learning_episode(core: FirefightCore, seed: int, learner, eps: float, rn
     while not core.done:
         i = core.current
         credit()
-        feats: Features = featurize(core.observation_input(), core.team)
+        feats: Features = learner.featurize(core.observation_input(), core.team)
         n_opt = len(feats.cells)
         if rng.random() < eps:
             a = int(rng.integers(0, n_opt))

@@ -27,6 +27,7 @@ from .encoding import (
     K_MAPS,
     N_ACTION_FEATURES,
     N_GLOBAL,
+    MapSpec,
     ObservationInput,
     action_cells,
     action_features,
@@ -35,8 +36,10 @@ from .encoding import (
     global_features,
 )
 from .qnet import FactoredQNet, NumpyQ
+from .relative import ENCODER_V1, ENCODER_V2, ENCODERS, CoarseGrid, relative_action_rows, relative_observation
 
-__all__ = ["TrainConfig", "Features", "featurize", "ReplayBuffer", "Learner", "REWARD_SCALE"]
+__all__ = ["TrainConfig", "Features", "featurize", "featurize_for", "make_net", "ReplayBuffer", "Learner",
+           "REWARD_SCALE", "ENCODER_V1", "ENCODER_V2"]
 
 REWARD_SCALE = 0.01
 
@@ -58,6 +61,12 @@ class TrainConfig:
     hidden1: int = 128
     hidden2: int = 32
     eval_every: int = 0  # 0: no greedy evaluation episodes during training
+    encoder: str = ENCODER_V2  # "landscape-v1" = full-grid maps (the 2000-episode run), see policy.relative
+    coarse_target_cells: int = 20  # v2: the coarse grid has about this many cells per side
+
+    def __post_init__(self):
+        if self.encoder not in ENCODERS:
+            raise ValueError(f"encoder must be one of {ENCODERS}, got {self.encoder!r}")
 
     def epsilon(self, episode: int) -> float:
         n = max(self.episodes * self.eps_decay_fraction, 1.0)
@@ -76,15 +85,36 @@ class Features:
     f: np.ndarray  # (l + 1, N_ACTION_FEATURES)
 
 
-def featurize(inp: ObservationInput, team: TeamModel) -> Features:
+def featurize(inp: ObservationInput, team: TeamModel, encoder: str = ENCODER_V1, pool: int = 1) -> Features:
+    """The network input of one decision for ``encoder`` (v2 needs the coarse grid's ``pool``)."""
     fa = fire_arrays(inp)
+    g, f = global_features(inp, team, fa), action_features(inp, team, fa)
+    if encoder == ENCODER_V2:
+        grid = CoarseGrid(inp.map, pool)
+        idx, val = relative_observation(inp, grid, fa)
+        return Features(idx, val, g, relative_action_rows(inp, grid, fa), f)
     so = encode_observation(inp, fa)
-    return Features(so.index, so.value, global_features(inp, team, fa), action_cells(inp, fa),
-                    action_features(inp, team, fa))
+    return Features(so.index, so.value, g, action_cells(inp, fa), f)
 
 
-def make_net(n_cells: int, cfg: TrainConfig) -> FactoredQNet:
-    return FactoredQNet(n_cells, K_MAPS, N_GLOBAL, N_ACTION_FEATURES, cfg.hidden1, cfg.hidden2)
+def featurize_for(net: FactoredQNet, inp: ObservationInput, team: TeamModel) -> Features:
+    return featurize(inp, team, net.encoder, net.pool_cells)
+
+
+def _square_map(n_cells: int) -> MapSpec:
+    side = math.isqrt(n_cells)
+    if side * side != n_cells:
+        raise ValueError(f"a {n_cells}-cell map is not square: pass its MapSpec")
+    return MapSpec(side, side, 1.0)
+
+
+def make_net(map_spec: MapSpec | int, cfg: TrainConfig) -> FactoredQNet:
+    m = map_spec if isinstance(map_spec, MapSpec) else _square_map(int(map_spec))
+    if cfg.encoder == ENCODER_V1:
+        return FactoredQNet(m.n_cells, K_MAPS, N_GLOBAL, N_ACTION_FEATURES, cfg.hidden1, cfg.hidden2)
+    grid = CoarseGrid.for_map(m, cfg.coarse_target_cells)
+    return FactoredQNet(m.n_cells, K_MAPS, N_GLOBAL, N_ACTION_FEATURES, cfg.hidden1, cfg.hidden2, encoder=ENCODER_V2,
+                        n_obs_inputs=grid.n_obs, n_action_rows=grid.n_act, action_slots=2, pool_cells=grid.pool)
 
 
 class ReplayBuffer:
@@ -120,7 +150,7 @@ def _batch(pairs: list[tuple[Features, int]]):
         torch.from_numpy(offs),
         torch.from_numpy(np.concatenate([p.obs_value for p, _ in pairs])),
         torch.from_numpy(np.stack([p.g for p, _ in pairs])),
-        torch.from_numpy(np.array([p.cells[a] for p, a in pairs], dtype=np.int64)),
+        torch.from_numpy(np.array([p.cells[a] for p, a in pairs], dtype=np.int64)),  # (B,) or (B, slots)
         torch.from_numpy(np.stack([p.f[a] for p, a in pairs])),
     )
 
@@ -128,12 +158,12 @@ def _batch(pairs: list[tuple[Features, int]]):
 class Learner:
     """Q network, target network, optimisers and the Eq. 9 update."""
 
-    def __init__(self, n_cells: int, gamma_per_s: float, cfg: TrainConfig):
+    def __init__(self, map_spec: MapSpec | int, gamma_per_s: float, cfg: TrainConfig):
         torch.manual_seed(cfg.seed)
         self.cfg = cfg
         self.gamma = gamma_per_s
-        self.net = make_net(n_cells, cfg)
-        self.target = make_net(n_cells, cfg)
+        self.net = make_net(map_spec, cfg)
+        self.target = make_net(map_spec, cfg)
         self.target.load_state_dict(self.net.state_dict())
         sparse = [self.net.obs.weight, self.net.act.weight]
         dense = [p for p in self.net.parameters() if all(p is not s for s in sparse)]
@@ -141,6 +171,9 @@ class Learner:
         self.opt_dense = torch.optim.Adam(dense, lr=cfg.lr)
         self.steps = 0
         self._np: NumpyQ | None = None
+
+    def featurize(self, inp: ObservationInput, team: TeamModel) -> Features:
+        return featurize_for(self.net, inp, team)
 
     def q_all(self, feats: Features) -> np.ndarray:
         if self._np is None:

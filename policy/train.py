@@ -23,6 +23,7 @@ from sitl.scenario import ScenarioError, load_scenario, scenario_to_dict
 
 from .api import PolicyError, SartsaPolicy, save_checkpoint
 from .core import EnvConfig, FirefightCore
+from .encoding import MapSpec
 from .rollout import run_learning_episode, run_policy_episode
 from .sartsa import Learner, ReplayBuffer, TrainConfig
 
@@ -50,7 +51,7 @@ def train(scenario, cfg: TrainConfig, out: Path, env_cfg: EnvConfig | None = Non
     torch.set_num_threads(1)  # tiny batches: a second thread only adds synchronisation on a shared CPU
     env_cfg = env_cfg or EnvConfig()
     core = FirefightCore(scenario, env_cfg)
-    learner = Learner(scenario.map.width_cells * scenario.map.height_cells, core.gamma, cfg)
+    learner = Learner(MapSpec.from_scenario(scenario), core.gamma, cfg)
     replay = ReplayBuffer(cfg.replay_capacity, cfg.seed)
     rng = np.random.default_rng([cfg.seed, 11])
     meta = {"train_config": dataclasses.asdict(cfg), "env_config": dataclasses.asdict(env_cfg),
@@ -150,6 +151,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--updates-per-episode", type=int, default=TrainConfig.updates_per_episode)
     ap.add_argument("--eval-every", type=int, default=250, help="greedy evaluation every N episodes (0: never)")
     ap.add_argument("--checkpoint-every", type=int, default=500)
+    ap.add_argument("--encoder", default=TrainConfig.encoder, choices=("landscape-v1", "coarse-relative-v2"),
+                    help="observation/action encoding (policy.relative; v1 = full-grid maps)")
+    ap.add_argument("--lr", type=float, default=TrainConfig.lr)
+    ap.add_argument("--target-update-interval", type=int, default=TrainConfig.target_update_interval)
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     ap.add_argument("--set", action="append", default=[], metavar="TABLE.FIELD=VALUE",
                     help="scenario override, e.g. scouts.fov_cells=3 (repeatable)")
@@ -160,7 +165,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         sc = load_scenario(args.scenario, **parse_overrides(args.set))
         cfg = TrainConfig(episodes=args.episodes, seed=args.seed, updates_per_episode=args.updates_per_episode,
-                          eval_every=args.eval_every)
+                          eval_every=args.eval_every, encoder=args.encoder, lr=args.lr,
+                          target_update_interval=args.target_update_interval)
         summary = train(sc, cfg, args.out, quiet=args.quiet, checkpoint_every=args.checkpoint_every)
     except (ScenarioError, PolicyError, ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
