@@ -148,6 +148,7 @@ class TankerTask:
     drops_done: int = 0
     done_t: float | None = None
     last_drop_t: float | None = None
+    flying_t: float | None = None
 
 
 @dataclass
@@ -509,6 +510,7 @@ class MissionCore:
         acked = self._mission_acked.get(tid, -math.inf) >= tk.dispatched_t
         if tk.status == "uploaded" and auto and acked and v.mission_seq >= 1:
             tk.status = "flying"
+            tk.flying_t = self._t
             v.mission_reached = -1  # MISSION_ITEM_REACHED of the previous mission must not count
             self._publish_task(tk)
         if tk.status not in ("flying", "drop"):
@@ -522,6 +524,12 @@ class MissionCore:
             self._record_drop(tk, v)
         if tk.drops_done == len(tk.releases) or not auto:
             self._finish_task(tk, "done" if tk.drops_done else "aborted")
+
+    def handover_estimate_s(self) -> float:
+        """Sim seconds from dispatch until the tanker flies the mission: the median of the
+        sorties so far (2 s before the first)."""
+        past = [t.flying_t - t.dispatched_t for t in self.tasks if t.flying_t is not None]
+        return float(np.median(past)) if past else 2.0
 
     def turn_radius_m(self) -> float:
         tks = self.sc.tankers

@@ -8,9 +8,15 @@ the rest (TEB, T_UB, zones, Dubins order, recruitment: ``planner.allocate``).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
-__all__ = ["PlannerBridge"]
+__all__ = ["PlannerBridge", "TURN_RADIUS_FACTOR"]
+
+#: The SITL tanker's autopilot banks at most LIM_ROLL_CD = 35 deg while the scenario's bank_max_deg
+#: is 40 deg: R = v^2 / (g tan(bank)) is tan(40)/tan(35) = 1.2 times larger in flight. (A larger,
+#: "L1 inefficiency" factor of 1.8 moved the planned headings and made drops and bounds worse.)
+TURN_RADIUS_FACTOR = 1.2
 
 
 class PlannerBridge:
@@ -33,12 +39,18 @@ class PlannerBridge:
         return out
 
     def _tanker_state(self, core, tid: int):
+        """The tanker as the planner sees it. Two things the bound must include: the mission
+        hand-over (upload and AUTO, measured on earlier sorties, in sim seconds) and the turn
+        radius the autopilot really flies (``TURN_RADIUS_FACTOR``)."""
         v = core.views[tid]
         tv = core.tankers[tid]
         left_s = self.sc.tankers.battery_s * max(v.battery_pct, 0.0) / 100.0 if v.battery_pct >= 0 else None
-        return self._planner.TankerState.from_scenario(
+        st = self._planner.TankerState.from_scenario(
             self.sc, id=tid, position_m=(v.e_m, v.n_m), heading_rad=math.radians(v.heading_deg),
-            loads_remaining=tv.loads_left, battery_time_left_s=left_s, available_at_s=core.t_s)
+            loads_remaining=tv.loads_left, battery_time_left_s=left_s,
+            available_at_s=core.t_s + core.handover_estimate_s())
+        return dataclasses.replace(st, min_turn_radius_m=st.min_turn_radius_m * TURN_RADIUS_FACTOR,
+                                   omega_max_rad_s=st.omega_max_rad_s / TURN_RADIUS_FACTOR)
 
     def plan(self, core, track, free_tankers: list[int]):
         """``planner.Allocation`` (``tanker_id``, ``plan``), or None when nobody can serve."""
