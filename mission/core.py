@@ -87,22 +87,29 @@ def release_lead_m(groundspeed_m_s: float, height_m: float, tau_s: float = 1.2) 
     return groundspeed_m_s * tau_s * (1.0 - math.exp(-t_fall / tau_s))
 
 
-def drop_run(start_pose, points, radius_m: float, lead_m: float, entry_radii: tuple = (6.0, 3.5, 1.5)):
+def drop_run(start_pose, points, run_in_m: float, lead_m: float, entry_fracs: tuple = (1.0, 3.5 / 6.0, 1.5 / 6.0)):
     """Waypoints (e, n) for the planner's drop points, and per point the index of its release
-    waypoint. Each run is a straight line along the planned heading through waypoints
-    ``entry_radii`` turn radii before the release point, which lies ``lead_m`` before the aim
-    point (the retardant flies on). The autopilot's L1 guidance turns onto the line at the first
-    entry point and is aligned by the release: a sampled Dubins path from a pose that is already
-    stale when the mission starts put drops 20-180 m off the line in SITL runs. The longer run is
-    flight time the planner's bound does not count (T_UB coverage measures the effect)."""
+    waypoint. Each run is a straight line along the planned heading through entry waypoints
+    ``entry_fracs * run_in_m`` before the aim point (the first is where the planner's run-in
+    starts: ``[tankers] run_in_m``, the same length ``planner.PlannerConfig.run_in_m`` counts),
+    ending at the release point ``lead_m`` before the aim (the retardant flies on). Entries
+    that would not lie before the release are left out. The autopilot's L1 guidance turns onto
+    the line at the first entry point and is aligned by the release: a sampled Dubins path from
+    a pose that is already stale when the mission starts put drops 20-180 m off the line.
+
+    Waypoints along the planned Dubins turn (every <= 90 degrees of arc, or only its end) made
+    the flown path longer, not shorter (SITL, demo): the L1 guidance corners at each one. The
+    planner instead assumes the autopilot's wider effective turn (``mission.planning``)."""
+    del start_pose  # the line is fixed by the plan; kept for callers' symmetry
     wps, release_idx = [], []
     for p in points:
         h = float(getattr(p, "heading_rad", 0.0))
         ue, un = math.sin(h), math.cos(h)
-        rel = (p.e_m - lead_m * ue, p.n_m - lead_m * un)
-        for k in entry_radii:
-            wps.append((rel[0] - k * radius_m * ue, rel[1] - k * radius_m * un))
-        wps.append(rel)
+        for f in entry_fracs:
+            back = f * run_in_m
+            if back > lead_m + 1.0:
+                wps.append((p.e_m - back * ue, p.n_m - back * un))
+        wps.append((p.e_m - lead_m * ue, p.n_m - lead_m * un))
         release_idx.append(len(wps) - 1)
     return wps, release_idx
 
@@ -477,7 +484,7 @@ class MissionCore:
         v = self.views[tid]
         tks = self.sc.tankers
         radius = tks.cruise_speed_m_s ** 2 / (9.80665 * math.tan(math.radians(tks.bank_max_deg)))
-        wps, rel_idx = drop_run((v.e_m, v.n_m, math.radians(v.heading_deg)), pts, radius,
+        wps, rel_idx = drop_run((v.e_m, v.n_m, math.radians(v.heading_deg)), pts, tks.run_in_m,
                                 release_lead_m(tks.cruise_speed_m_s, tks.altitude_m))
         items, releases = mission_items(self.frame, home, wps, rel_idx, tks.altitude_m,
                                         end_en=None)
@@ -538,13 +545,19 @@ class MissionCore:
     def staging_point(self, k: int, n: int) -> tuple[float, float]:
         """Where idle tankers loiter: towards the airbase, far enough out that a drop run's
         straight run-in (``drop_run``) lies on the way in, so the flown path is about as long
-        as the planner's (tankers spread 20 degrees apart)."""
+        as the planner's (tankers spread 20 degrees apart): beyond half the map diagonal from the
+        map centre by the run-in, the loiter radius the tanker circles on (WP_LOITER_RAD as the
+        SITL sets it: 600 m or 1.15 turn radii) and two turn radii, so that from anywhere on its
+        loiter circle the tanker can turn towards the fire and meet the run-in's start on the
+        straight (the autopilot flies direct to a waypoint; it cannot fly a tight Dubins turn
+        onto the line just before it)."""
         w, h = self.sc.map.width_m, self.sc.map.height_m
         ce, cn = w / 2, h / 2
         be, bn = self.sc.site.airbase_e_m - ce, self.sc.site.airbase_n_m - cn
         base = math.atan2(be, bn) if math.hypot(be, bn) > 1.0 else math.radians(225.0)
         ang = base + math.radians(20.0) * (k - (n - 1) / 2)
-        dist = 7.0 * self.turn_radius_m() + 0.5 * math.hypot(w, h)
+        r = self.turn_radius_m()
+        dist = self.sc.tankers.run_in_m + max(600.0, 1.15 * r) + 2.0 * r + 0.5 * math.hypot(w, h)
         return ce + dist * math.sin(ang), cn + dist * math.cos(ang)
 
     def _stage(self, tid: int) -> None:

@@ -11,12 +11,15 @@ from __future__ import annotations
 import dataclasses
 import math
 
-__all__ = ["PlannerBridge", "TURN_RADIUS_FACTOR"]
+__all__ = ["PlannerBridge", "L1_TURN_FACTOR"]
 
-#: The SITL tanker's autopilot banks at most LIM_ROLL_CD = 35 deg while the scenario's bank_max_deg
-#: is 40 deg: R = v^2 / (g tan(bank)) is tan(40)/tan(35) = 1.2 times larger in flight. (A larger,
-#: "L1 inefficiency" factor of 1.8 moved the planned headings and made drops and bounds worse.)
-TURN_RADIUS_FACTOR = 1.2
+#: The tanker's L1 guidance (L1 ~ 700 m) flies a big turn wider than the bank-limited radius
+#: R = v^2 / (g tan(bank_max)): it holds the full bank only while the L1 point is > 53 degrees
+#: off the nose and then converges onto the leg from where the mission started. Measured in SITL
+#: (demo, 20x, turns of 130-200 degrees onto the run-in): 450-950 m more than the Dubins path with
+#: R, i.e. a Dubins radius of ~1.4 R. The planner's legs use R_eff = 1.4 R so that T_UB covers
+#: the flown path; the vehicle itself banks to the scenario's bank_max_deg (LIM_ROLL_CD).
+L1_TURN_FACTOR = 1.4
 
 
 class PlannerBridge:
@@ -39,9 +42,11 @@ class PlannerBridge:
         return out
 
     def _tanker_state(self, core, tid: int):
-        """The tanker as the planner sees it. Two things the bound must include: the mission
-        hand-over (upload and AUTO, measured on earlier sorties, in sim seconds) and the turn
-        radius the autopilot really flies (``TURN_RADIUS_FACTOR``)."""
+        """The tanker as the planner sees it. The bound must include the mission hand-over
+        (upload and AUTO, measured on earlier sorties, in sim seconds) and the autopilot's
+        effective turn radius (``L1_TURN_FACTOR`` times the scenario's bank-limited radius; the
+        vehicle's LIM_ROLL_CD is the scenario's bank_max_deg); the run-in is in
+        ``PlannerConfig.run_in_m`` (from ``[tankers] run_in_m``, as ``core.drop_run`` flies it)."""
         v = core.views[tid]
         tv = core.tankers[tid]
         left_s = self.sc.tankers.battery_s * max(v.battery_pct, 0.0) / 100.0 if v.battery_pct >= 0 else None
@@ -49,8 +54,8 @@ class PlannerBridge:
             self.sc, id=tid, position_m=(v.e_m, v.n_m), heading_rad=math.radians(v.heading_deg),
             loads_remaining=tv.loads_left, battery_time_left_s=left_s,
             available_at_s=core.t_s + core.handover_estimate_s())
-        return dataclasses.replace(st, min_turn_radius_m=st.min_turn_radius_m * TURN_RADIUS_FACTOR,
-                                   omega_max_rad_s=st.omega_max_rad_s / TURN_RADIUS_FACTOR)
+        return dataclasses.replace(st, min_turn_radius_m=st.min_turn_radius_m * L1_TURN_FACTOR,
+                                   omega_max_rad_s=st.omega_max_rad_s / L1_TURN_FACTOR)
 
     def plan(self, core, track, free_tankers: list[int]):
         """``planner.Allocation`` (``tanker_id``, ``plan``), or None when nobody can serve."""

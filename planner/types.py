@@ -208,6 +208,10 @@ class PlannerConfig:
     against ``teb_trace_threshold``). ``case``: 1 stationary, 2 moving, 3 moving + spreading.
     ``speed_source``: the tanker speed the bounds divide by (``"cruise"``; ``"max"`` = paper).
     ``reserve_return``: the battery must also cover flying home from the last point.
+    ``run_in_m``: the straight the tanker flies along the planned heading right before each drop
+    point (a fixed-wing autopilot needs it to be on the line at the release). Every leg is then
+    a Dubins path to the run-in's start with the planned heading as a fixed final heading, plus
+    the run-in; 0 = the paper's legs (Dubins to the point itself).
     """
 
     alpha: float = 0.05
@@ -221,6 +225,7 @@ class PlannerConfig:
     speed_source: str = "cruise"
     reserve_return: bool = True
     max_points: int | None = None
+    run_in_m: float = 0.0
 
     def __post_init__(self):
         if not 0.0 < self.alpha < 1.0:
@@ -235,6 +240,8 @@ class PlannerConfig:
             raise ValueError("teb_radius_m and teb_trace_threshold must be > 0, steiner_delta_m >= 0")
         if self.fov_width_m <= 0 or self.scout_speed_m_s <= 0:
             raise ValueError("fov_width_m and scout_speed_m_s must be > 0")
+        if not (math.isfinite(self.run_in_m) and self.run_in_m >= 0):
+            raise ValueError(f"run_in_m = {self.run_in_m} must be finite and >= 0")
 
     @property
     def teb_threshold(self) -> float:
@@ -243,7 +250,8 @@ class PlannerConfig:
 
     @classmethod
     def from_scenario(cls, scenario, **overrides) -> PlannerConfig:
-        """From ``[mission]``, ``[scouts]`` (FOV = camera footprint width at altitude, speed).
+        """From ``[mission]``, ``[scouts]`` (FOV = camera footprint width at altitude, speed) and
+        ``[tankers] run_in_m`` (0 when the scenario has none).
 
         The trace threshold puts the drop radius into angle units for an overhead scout and
         adds the trace of the measurement noise: ``(r / alt)^2 + sum(Gamma)``, so a track whose
@@ -254,7 +262,8 @@ class PlannerConfig:
         gamma = 2 * sc.angle_noise_rad ** 2 + sc.r_noise ** 2 + sc.u_noise ** 2 + sc.theta_noise_rad ** 2
         kw = dict(alpha=m.alpha, teb_mode=m.teb_mode, teb_radius_m=m.teb_radius_m,
                   teb_trace_threshold=(m.teb_radius_m / sc.altitude_m) ** 2 + gamma,
-                  steiner_delta_m=m.steiner_delta_m, fov_width_m=fov, scout_speed_m_s=sc.max_speed_m_s)
+                  steiner_delta_m=m.steiner_delta_m, fov_width_m=fov, scout_speed_m_s=sc.max_speed_m_s,
+                  run_in_m=float(getattr(scenario.tankers, "run_in_m", 0.0)))
         kw.update(overrides)
         return cls(**kw)
 

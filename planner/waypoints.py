@@ -33,6 +33,13 @@ def _compass(dx: float, dy: float) -> float:
     return math.atan2(dx, dy) % (2.0 * math.pi)
 
 
+#: Candidate final headings of a leg with a run-in (10-degree grid, plus the chord heading).
+_TWO_PI = 2.0 * math.pi
+_STEP = math.radians(10.0)
+_GRID = tuple(k * _STEP for k in range(36))
+_PHI = (math.sqrt(5.0) - 1.0) / 2.0
+
+
 class _Problem:
     """Per-call scratch: zones, their kinematics and lazily computed speed quantiles."""
 
@@ -41,6 +48,7 @@ class _Problem:
         self.delay_s = max(0.0, tanker.available_at_s - now_s)
         self.v = tanker.speed_m_s(config.speed_source)
         self.radius = tanker.turn_radius_m(self.v)
+        self.run_in = float(config.run_in_m)
         pos = np.array([t.position_m for t in targets], dtype=float).reshape(-1, 2)
         vel = np.array([t.velocity_m_s for t in targets], dtype=float).reshape(-1, 2)
         first = None
@@ -73,7 +81,7 @@ class _Problem:
         return self._zeta[z]
 
     def geometry(self, route):
-        """Headings, flown leg lengths (Dubins), chords, overheads of a route of zones."""
+        """Headings, flown leg lengths (Dubins, plus the run-in), chords, overheads of a route."""
         tk = self.tanker
         pose = (float(tk.position_m[0]), float(tk.position_m[1]), float(tk.heading_rad))
         cs = self.centres[route]
@@ -85,10 +93,49 @@ class _Problem:
             if i + 1 < k:
                 lengths[i], h = self._interior(pose, x, y, float(cs[i + 1, 0]), float(cs[i + 1, 1]))
             else:
-                lengths[i], h = dubins_to_point(pose, (x, y), self.radius)
+                lengths[i], h = self._free(pose, x, y)
             headings[i] = h
             pose = (x, y, h)
         return lengths, chords, np.maximum(lengths - chords, 0.0), headings
+
+    def _leg(self, pose, x: float, y: float, h: float) -> float:
+        """Flown length of a leg that passes over ``(x, y)`` with heading ``h``: with a run-in,
+        Dubins to the run-in's start (final heading ``h``) plus the straight run-in."""
+        run = self.run_in
+        if run <= 0.0:
+            return dubins_length(pose, (x, y, h), self.radius)
+        return dubins_length(pose, (x - run * math.sin(h), y - run * math.cos(h), h), self.radius) + run
+
+    def _free(self, pose, x: float, y: float) -> tuple[float, float]:
+        """Shortest leg to ``(x, y)`` with a free heading over it. Without a run-in: the closed
+        form (turn-straight or turn-turn). With one: that same path when its straight is at
+        least the run-in long (then it is optimal, being optimal without the constraint);
+        otherwise the best of a 10-degree grid, refined by golden section around it."""
+        length, h = dubins_to_point(pose, (x, y), self.radius)
+        if self.run_in <= 0.0:
+            return length, h
+        leg = self._leg(pose, x, y, h)
+        if leg <= length + 1e-6 * max(1.0, length):
+            return leg, h
+        grid = [self._leg(pose, x, y, g) for g in _GRID]
+        best = (leg, h)
+        n = len(grid)
+        minima = [k for k in range(n) if grid[k] <= grid[k - 1] and grid[k] <= grid[(k + 1) % n]]
+        for k in sorted(minima, key=grid.__getitem__)[:3]:  # the length is multimodal in the heading
+            best = min(best, self._refine(pose, x, y, _GRID[k]))
+        return best
+
+    def _refine(self, pose, x: float, y: float, g0: float) -> tuple[float, float]:
+        """Golden-section search for the best heading within one grid step of ``g0``."""
+        lo, hi = g0 - _STEP, g0 + _STEP
+        for _ in range(14):
+            a, b = hi - _PHI * (hi - lo), lo + _PHI * (hi - lo)
+            if self._leg(pose, x, y, a) < self._leg(pose, x, y, b):
+                hi = b
+            else:
+                lo = a
+        cands = [g0 % _TWO_PI, (0.5 * (lo + hi)) % _TWO_PI]
+        return min((self._leg(pose, x, y, g), g) for g in cands)
 
     def _interior(self, pose, x: float, y: float, nx: float, ny: float) -> tuple[float, float]:
         """Heading over an interior point: the best of the bisector (previous -> next), the
@@ -96,8 +143,8 @@ class _Problem:
         (37 % shorter T_UB per point than the bisector alone on the paper's fires)."""
         best = (math.inf, 0.0, 0.0)
         for h in (_compass(nx - pose[0], ny - pose[1]), _compass(x - pose[0], y - pose[1]), _compass(nx - x, ny - y)):
-            leg = dubins_length(pose, (x, y, h), self.radius)
-            total = leg + dubins_to_point((x, y, h), (nx, ny), self.radius)[0]
+            leg = self._leg(pose, x, y, h)
+            total = leg + self._free((x, y, h), nx, ny)[0]
             if total < best[0]:
                 best = (total, leg, h)
         return best[1], best[2]

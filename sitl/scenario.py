@@ -136,6 +136,9 @@ class TankerConfig:
     drop_width_m: float = _f(40.0, 0.1, 1e5, doc="footprint width across track")
     battery_s: float = _f(3600.0, 1.0, 1e6, doc="endurance at full fuel/battery")
     reload_time_s: float = _f(120.0, 0.0, 1e6, doc="time on the ground at the airbase to reload")
+    run_in_m: float = _f(2700.0, 0.0, 1e5, doc="straight flown along the drop heading up to each drop point "
+                         "(the autopilot lines up on it); the planner's T_UB and the ground station's "
+                         "missions both use it")
 
 
 @dataclass(frozen=True)

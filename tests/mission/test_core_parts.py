@@ -34,7 +34,7 @@ def test_drop_run_puts_entries_and_release_on_the_planned_line():
                      heading_rad=math.radians(60)),
            DropPoint(e_m=400.0, n_m=-50.0, track_ids=(2, 3), arrival_bound_s=60.0, teb=0.7,
                      heading_rad=math.radians(200))]
-    wps, rel = drop_run((0.0, 0.0, 0.0), pts, radius_m=400.0, lead_m=66.0)
+    wps, rel = drop_run((0.0, 0.0, 0.0), pts, run_in_m=2400.0, lead_m=66.0)
     assert len(rel) == 2 and rel[-1] == len(wps) - 1
     start = 0
     for p, r in zip(pts, rel):
@@ -46,7 +46,7 @@ def test_drop_run_puts_entries_and_release_on_the_planned_line():
         assert np.allclose(cross, 0.0, atol=1e-9)  # every run-in waypoint on the line through the aim
         assert along[-1] == pytest.approx(-66.0)  # release one throw before the aim
         assert np.all(np.diff(along) > 0)  # flown towards the aim, in order
-        assert -along[0] == pytest.approx(66.0 + 6 * 400.0)
+        assert -along[0] == pytest.approx(2400.0)  # the planner's run-in starts here
         start = r + 1
 
 

@@ -36,8 +36,11 @@ def _tanker(speed, radius):
     return TankerState(1, (0.0, 0.0), 0.5, 0.7 * speed, 1.3 * speed, speed, speed / radius, radius, 8, 1e5)
 
 
-def _legs(plan, targets, tk, radius):
-    """Per-point (zone member indices, centre now, turning overhead) on the planned geometry."""
+def _legs(plan, targets, tk, radius, run_in_m=0.0):
+    """Per-point (zone member indices, centre now, turning overhead) on the planned geometry.
+
+    With a run-in, every leg (the last one too) is flown as a Dubins path to the run-in's start
+    with the planned heading, then the run-in straight to the centre."""
     by_id = {t.id: i for i, t in enumerate(targets)}
     pose = (*tk.position_m, tk.heading_rad)
     out = []
@@ -45,7 +48,11 @@ def _legs(plan, targets, tk, radius):
         idx = [by_id[i] for i in p.track_ids]
         from planner.zones import min_enclosing_circle
         c = min_enclosing_circle(np.array([targets[i].position_m for i in idx]))[0]
-        if k + 1 < plan.n_points:
+        u = np.array([math.sin(p.heading_rad), math.cos(p.heading_rad)])
+        if run_in_m > 0:
+            start = c - run_in_m * u
+            length = dubins_length(pose, (start[0], start[1], p.heading_rad), radius) + run_in_m
+        elif k + 1 < plan.n_points:
             length = dubins_length(pose, (c[0], c[1], p.heading_rad), radius)
         else:
             length = dubins_to_point(pose, c, radius)[0]
@@ -54,12 +61,12 @@ def _legs(plan, targets, tk, radius):
     return out
 
 
-def _true_times(plan, targets, tk, speed, radius, rng, spread_w=None):
+def _true_times(plan, targets, tk, speed, radius, rng, spread_w=None, run_in_m=0.0):
     """Vectorised true service time to the last point for SAMPLES velocity draws."""
     vs = np.stack([rng.multivariate_normal(t.velocity_m_s, t.velocity_cov, SAMPLES) for t in targets], axis=1)
     pos = np.tile(tk.position_m, (SAMPLES, 1))
     t = np.zeros(SAMPLES)
-    for idx, c, over in _legs(plan, targets, tk, radius):
+    for idx, c, over in _legs(plan, targets, tk, radius, run_in_m):
         u = vs[:, idx].mean(axis=1)  # the zone centroid moves with its members' mean velocity
         t = t + max(over, 0.0) / speed
         lo = np.zeros(SAMPLES)
@@ -96,6 +103,32 @@ def test_moving_targets_coverage(case, alpha):
     # The test has teeth: the mean-velocity arrival is not a bound.
     if case == 2:
         assert np.mean(true <= plan.points[-1].expected_arrival_s) < 0.9
+
+
+@pytest.mark.parametrize("case", [2, 3])
+def test_coverage_with_a_run_in(case):
+    """Each leg ends with a straight run-in along the planned heading (the fixed-wing autopilot's
+    line-up); T_UB must cover the flown legs. A plan that ignores the run-in does not."""
+    rng = np.random.default_rng(30 + case)
+    targets = _targets(rng, 3, vel=(0.1, 0.05), vel_var=0.002, jitter=0.03)
+    speed, radius, run_in, width = 12.0, 15.0, 120.0, 300.0
+    tk = _tanker(speed, radius)
+    cfg = PlannerConfig(case=case, alpha=0.05, teb_radius_m=1000.0, fov_width_m=width, scout_speed_m_s=20.0,
+                        run_in_m=run_in)
+    plan = build_waypoint_list(targets, tk, config=cfg)
+    assert plan.n_points >= 2
+    spread = width if case == 3 else None
+    true = _true_times(plan, targets, tk, speed, radius, rng, spread_w=spread, run_in_m=run_in)
+    assert np.mean(true <= plan.t_ub_s) >= plan.guarantee
+    # every run-in is in the planned path length, on top of the Dubins parts
+    assert plan.path_length_m >= plan.n_points * run_in
+    # teeth: the same route's bound without the run-in is exceeded when the run-in is flown
+    blind = build_waypoint_list(targets, tk, config=PlannerConfig(
+        case=case, alpha=0.05, teb_radius_m=1000.0, fov_width_m=width, scout_speed_m_s=20.0))
+    assert blind.t_ub_s < plan.t_ub_s
+    if case == 2:  # (Case 3's spread term has slack enough to hide the run-in)
+        true_blind = _true_times(blind, targets, tk, speed, radius, rng, run_in_m=run_in)
+        assert np.mean(true_blind <= blind.t_ub_s) < blind.guarantee
 
 
 def test_stationary_case1_is_the_flown_dubins_length():
