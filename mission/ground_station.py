@@ -77,6 +77,24 @@ def run_id_for(scenario: str, policy: str, seed: int, when: dt.datetime | None =
     return f"{scenario}-{safe_policy}-s{seed}-{when:%Y%m%dT%H%M%SZ}"
 
 
+def _resolve_port0(endpoint: str) -> str:
+    """``tcp/HOST:0`` -> ``tcp/HOST:<a free port>``. Zenoh would pick a port itself, but its
+    Python API does not tell which, and the SITL child must be told where to connect for truth.
+    (The port is free when chosen; a clash in the moment before Zenoh binds it is a clear
+    "cannot open Zenoh session" error.)"""
+    proto, _, addr = endpoint.partition("/")
+    host, sep, port = addr.rpartition(":")
+    if proto not in ("tcp", "udp") or not sep or port != "0":
+        return endpoint
+    kind = socket.SOCK_STREAM if proto == "tcp" else socket.SOCK_DGRAM
+    try:
+        with socket.socket(socket.AF_INET6 if host.startswith("[") else socket.AF_INET, kind) as s:
+            s.bind((host.strip("[]"), 0))
+            return f"{proto}/{host}:{s.getsockname()[1]}"
+    except OSError as exc:
+        raise BusError(f"bad Zenoh endpoint {endpoint!r}: {exc}") from None
+
+
 def _free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
@@ -148,6 +166,7 @@ class GroundStation:
         self.dir.mkdir(parents=True, exist_ok=True)
         (self.dir / "scenario.toml").write_text(scenario_to_toml(self.sc), encoding="utf-8")
         listen = self.args.zenoh_listen if self.args.zenoh_listen is not None else [DEFAULT_LISTEN]
+        listen = [_resolve_port0(ep) for ep in listen]  # port 0: the SITL child needs the real one
         self.bus = Bus(listen=listen, connect=self.args.zenoh_connect, background=True)
         meta = {"run_id": self.run_id, "scenario": self.sc.name, "policy": self.policy.name, "seed": self.seed,
                 "started_utc": dt.datetime.now(dt.UTC).isoformat()}

@@ -47,6 +47,22 @@ def test_busy_zenoh_endpoint_is_a_clear_error(tmp_path):
     assert r.returncode == 2 and "Traceback" not in r.stderr and "Zenoh" in r.stderr
 
 
+def test_zenoh_port_0_resolves_to_the_bound_port_so_truth_arrives(tmp_path):
+    """``--zenoh-listen tcp/127.0.0.1:0``: the SITL child is told the real port, so the referee's
+    truth reaches the recorder (it was told port 0 and no truth arrived)."""
+    summary = tmp_path / "s.json"
+    r = _gs("--sitl", "--scenario", "test", "--policy", "myopic", "--log-dir", str(tmp_path), "--max-sim-time", "40",
+            "--zenoh-listen", "tcp/127.0.0.1:0", "--summary-json", str(summary), timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert json.loads(summary.read_text())["truth_samples"] > 0
+
+
+def test_bad_zenoh_host_with_port_0_is_a_clear_error(tmp_path):
+    r = _gs("--sitl", "--scenario", "test", "--policy", "myopic", "--log-dir", str(tmp_path),
+            "--zenoh-listen", "tcp/no.such.host.invalid:0")
+    assert r.returncode == 2 and "Traceback" not in r.stderr and "Zenoh" in r.stderr
+
+
 def test_run_id_carries_scenario_policy_seed_and_time():
     import datetime as dt
 
