@@ -156,6 +156,7 @@ class TankerTask:
     done_t: float | None = None
     last_drop_t: float | None = None
     flying_t: float | None = None
+    release_lines: list = field(default_factory=list)  # per release: (e, n, ue, un) of its waypoint's leg
 
 
 @dataclass
@@ -491,7 +492,8 @@ class MissionCore:
         ids = tuple(sorted({i for p in pts for i in p.track_ids}))
         tk = TankerTask(task_id=len(self.tasks), tanker=tid, scout=sid, track_ids=ids, points=pts,
                         t_ub_s=plan.t_ub_s, guarantee=plan.guarantee, dispatched_t=self._t, releases=releases,
-                        n_items=len(items))
+                        n_items=len(items), release_lines=[(*wps[i], math.sin(p.heading_rad), math.cos(p.heading_rad))
+                                                           for i, p in zip(rel_idx, pts)])
         self.tasks.append(tk)
         tv.task = tk
         self.stats.sorties += 1
@@ -577,14 +579,41 @@ class MissionCore:
             self._stage(tid)
 
     def _record_drop(self, tk: TankerTask, v) -> None:
+        line = tk.release_lines[tk.drops_done] if tk.drops_done < len(tk.release_lines) else None
         tk.drops_done += 1
         tk.status = "drop"
         tk.last_drop_t = self._t
         self.tankers[tk.tanker].loads_left -= 1
         self.stats.drops += 1
+        rel = self.release_estimate(v, line)
         self.drop_log.append({"t": self._t, "tanker": tk.tanker, "task_id": tk.task_id, "drop_e_m": v.e_m,
-                              "drop_n_m": v.n_m, "heading_deg": v.heading_deg})
-        self._publish_task(tk, drop_e_m=v.e_m, drop_n_m=v.n_m, heading_deg=v.heading_deg)
+                              "drop_n_m": v.n_m, "heading_deg": v.heading_deg, **rel})
+        self._publish_task(tk, drop_e_m=v.e_m, drop_n_m=v.n_m, heading_deg=v.heading_deg, **rel)
+
+    def release_estimate(self, v, line) -> dict:
+        """Where the tanker released and where the retardant lands, from what the vehicle reported.
+
+        The autopilot releases when it reaches the release waypoint, i.e. on the finish line
+        through it (perpendicular to the run-in; its acceptance radius is 3 m). The last
+        GLOBAL_POSITION_INT (position, velocity, ``time_boot_ms``) is moved along its velocity to
+        that line: the release point and time. The footprint centre is the release point plus
+        the retardant's throw along the ground track (``release_lead_m``, the drop-calculator
+        model the mission plans with). At 4 Hz telemetry the last position is up to 15 m and,
+        when the MISSION_CURRENT that reports the release overtakes it, more off."""
+        gs = math.hypot(v.ve_m_s, v.vn_m_s)
+        e, n, t = v.e_m, v.n_m, v.position_t_s
+        if line is not None and gs > 1.0:
+            we, wn, ue, un = line
+            closing = v.ve_m_s * ue + v.vn_m_s * un
+            if closing > 1.0:
+                dt = ((we - e) * ue + (wn - n) * un) / closing
+                if abs(dt) <= 5.0:  # else the line is not the one flown: keep the report
+                    e, n, t = e + v.ve_m_s * dt, n + v.vn_m_s * dt, t + dt
+        throw = release_lead_m(gs, max(v.u_m, 0.0) if math.isfinite(v.u_m) else self.sc.tankers.altitude_m)
+        track = math.atan2(v.ve_m_s, v.vn_m_s) if gs > 1.0 else math.radians(v.heading_deg)
+        return {"release_e_m": e, "release_n_m": n, "release_t_s": t,
+                "footprint_e_m": e + throw * math.sin(track), "footprint_n_m": n + throw * math.cos(track),
+                "footprint_heading_deg": math.degrees(track) % 360.0}
 
     def _finish_task(self, tk: TankerTask, status: str) -> None:
         tk.status, tk.done_t = status, self._t

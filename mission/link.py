@@ -123,6 +123,7 @@ class VehicleProxy:
     vn_m_s: float = 0.0
     vu_m_s: float = 0.0
     heading_deg: float = 0.0
+    position_t_s: float = math.nan  # time_boot_ms of the last GLOBAL_POSITION_INT, s
     battery_pct: float = -1.0
     mission_seq: int = -1
     mission_count: int = 0
@@ -185,6 +186,7 @@ class VehicleProxy:
             self.ve_m_s, self.vn_m_s, self.vu_m_s = msg.vy / 100.0, msg.vx / 100.0, -msg.vz / 100.0
             if msg.hdg != 65535:
                 self.heading_deg = msg.hdg / 100.0
+            self.position_t_s = msg.time_boot_ms / 1000.0
             self.last_position_wall = time.monotonic()
         elif mtype == "SYS_STATUS":
             self.battery_pct = float(msg.battery_remaining)

@@ -35,7 +35,13 @@ DECISION: t, scout (sysid), action ("explore"|"exploit"), track_id (int|null), p
 TASK: t, tanker, task_id, status ("planned"|"uploaded"|"flying"|"drop"|"done"|"aborted"),
     points: [ {e_m, n_m, track_ids, arrival_bound_s, teb, expected_arrival_s, heading_rad} ], t_ub_s,
     guarantee, dispatched_t, scout, track_ids, drops_done,
-    plus for "drop": drop_e_m, drop_n_m, heading_deg (the tanker at release, not the footprint);
+    plus for "drop": drop_e_m, drop_n_m, heading_deg: the tanker's last reported position (GLOBAL_POSITION_INT)
+    when the ground station saw the release (MISSION_CURRENT/ITEM_REACHED past the servo item): up to a
+    telemetry period or more off the release, and NOT the footprint; release_e_m, release_n_m,
+    release_t_s: the release point, that report moved along its velocity onto the release waypoint's
+    finish line (where the autopilot releases); footprint_e_m, footprint_n_m, footprint_heading_deg:
+    the retardant line's estimated centre and direction (release + throw along the ground track,
+    mission.core.release_lead_m) - the field to test fires against the drop_length_m x drop_width_m box;
     for "done": service_time_s (dispatch -> last release)
 SUMMARY: t, scenario, policy, seed, time_to_find_all_s, time_to_extinguish_all_s, discounted_reward,
     sorties, drops, t_ub_coverage, drop_accuracy, decision_latency_p50_ms, decision_latency_p99_ms,

@@ -91,3 +91,34 @@ def test_explore_legs_cover_every_cell_of_each_chunk(scenario):
         assert plan.loops[k], "chunk never completed"
     assert seen.all()
     assert plan.all_covered_since(0.0) and not plan.all_covered_since(0.5)
+
+
+def test_release_estimate_moves_the_last_report_onto_the_release_line():
+    """The tanker reported its position 0.3 s before crossing the release waypoint's finish line:
+    the estimate is the crossing (position and time), the footprint one throw further on."""
+    from types import SimpleNamespace
+
+    from mission.core import MissionCore
+    from sitl.scenario import load_scenario
+
+    sc = load_scenario("test")
+    h = math.radians(70.0)
+    u = np.array([math.sin(h), math.cos(h)])
+    rel = np.array([300.0, 200.0])
+    speed = 60.0
+    vel = speed * np.array([math.sin(h + 0.05), math.cos(h + 0.05)])  # slightly off the line's heading
+    closing = float(vel @ u)
+    p = rel - 0.3 * closing * u + 4.0 * np.array([u[1], -u[0]])  # 4 m right of the line, 0.3 s to go
+    v = SimpleNamespace(e_m=p[0], n_m=p[1], ve_m_s=vel[0], vn_m_s=vel[1], position_t_s=100.0, u_m=120.0,
+                        heading_deg=70.0)
+    got = MissionCore.release_estimate(SimpleNamespace(sc=sc), v, (*rel, *u))
+    crossing = p + vel * 0.3
+    assert (got["release_e_m"], got["release_n_m"]) == pytest.approx(tuple(crossing), abs=1e-6)
+    assert got["release_t_s"] == pytest.approx(100.3)
+    assert (np.array([got["release_e_m"], got["release_n_m"]]) - rel) @ u == pytest.approx(0.0, abs=1e-6)
+    throw = release_lead_m(speed, 120.0)
+    fp = crossing + throw * vel / speed
+    assert (got["footprint_e_m"], got["footprint_n_m"]) == pytest.approx(tuple(fp), abs=1e-6)
+    # a report far from the line (not the line being flown) is kept as it is
+    far = MissionCore.release_estimate(SimpleNamespace(sc=sc), v, (rel[0] + 2000 * u[0], rel[1] + 2000 * u[1], *u))
+    assert (far["release_e_m"], far["release_n_m"]) == pytest.approx((p[0], p[1]))
