@@ -300,3 +300,27 @@ def test_auto_entered_from_wings_level_flies_its_first_leg_from_here(scenario):
     assert v.set_mode(PlaneMode.AUTO) == MavResult.ACCEPTED
     tr = _fly(v, 200.0, until=lambda x: x.custom_mode == PlaneMode.RTL)
     assert np.hypot(tr[:, 1] - 1500.0, tr[:, 2] - 3000.0).min() < 50.0
+
+
+@pytest.mark.parametrize("bank_deg, params", [(40.0, None), (30.0, None), (40.0, {"LIM_ROLL_CD": 2500.0})])
+def test_bank_limit_comes_from_the_scenario_unless_the_param_is_set(bank_deg, params):
+    """A GUIDED target behind the tanker: it turns at the bank limit, which is the scenario's
+    ``bank_max_deg`` (LIM_ROLL_CD), or LIM_ROLL_CD when given; the sustained turn rate is
+    ``g tan(bank) / v`` (what the planner's turn radius assumes)."""
+    import dataclasses
+
+    sc = load_scenario("test")
+    sc = dataclasses.replace(sc, tankers=dataclasses.replace(sc.tankers, bank_max_deg=bank_deg))
+    v = TankerVehicle(2, sc, (0.0, 0.0, 120.0), heading_deg=0.0, params=params)
+    limit = (params or {}).get("LIM_ROLL_CD", bank_deg * 100.0) / 100.0
+    assert v.params["LIM_ROLL_CD"] == pytest.approx(limit * 100.0)
+    assert v.set_mode(PlaneMode.GUIDED) == MavResult.ACCEPTED
+    assert v.goto(300.0, -6000.0, 120.0) == MavResult.ACCEPTED  # behind and a little right: a long turn
+    tr = _fly(v, 25.0, dt_s=0.25)
+    roll = np.degrees(np.abs(tr[:, 5]))
+    assert limit - 3.0 < roll.max() <= limit + 3.0
+    track = np.unwrap(np.arctan2(np.diff(tr[:, 1]), np.diff(tr[:, 2])))
+    rate = np.abs(np.diff(track)) / np.diff(tr[1:, 0])
+    steady = np.median(rate[(tr[2:, 0] > 8.0) & (tr[2:, 0] < 18.0)])
+    want = 9.80665 * math.tan(math.radians(limit)) / sc.tankers.cruise_speed_m_s
+    assert steady == pytest.approx(want, rel=0.2)
