@@ -291,7 +291,8 @@ def main(argv: list[str] | None = None) -> int:
             specs = [s.strip() for s in args.policies.split(",") if s.strip()]
             res = evaluate(sc, specs, args.trials, args.seed, args.quiet)
             ref = "sartsa" if "sartsa" in specs else specs[0]
-            add_stats(res, ref)
+            if len(res["policies"]) >= 2:  # the group statistics need two groups; one policy gets its table only
+                add_stats(res, ref)
             path = write_report(res, args.report, ref, cmd)
             data = res
         if args.json:

@@ -50,8 +50,10 @@ def test_shipped_checkpoint_is_small_and_drives_the_paper_scenario():
         a = pol.act(core.observation_input(), np.random.default_rng(0))
         assert 0 <= a <= len(core.tracks)
         core.step(a)
-    with pytest.raises(PolicyError, match="cells"):
-        load_policy("sartsa", load_scenario("test"))
+    with pytest.raises(PolicyError, match="cells"):  # the paper checkpoint on the 30 x 30 test map
+        load_policy(str(DEFAULT_CHECKPOINT), load_scenario("test"))
+    for name in ("demo", "test"):  # every shipped scenario flies "sartsa" from its own checkpoint
+        assert load_policy("sartsa", load_scenario(name)).meta["scenario_name"] == name
 
 
 def test_clis_report_bad_input_without_a_traceback(tmp_path, capsys):
