@@ -4,7 +4,9 @@
 the log. The report's numbers are checked against an independent recomputation from the raw
 messages (tests/mission/test_analyze.py: mcap's reader, pandas, truth-snapshot brute force) and,
 where the definitions coincide, against the SUMMARY the ground station computed online. The
-default suite flies a short mission (sim time capped); the slow one flies until the mission ends.
+default suite analyses the session's whole `test` mission (``mission_run``, tests/mission/conftest.py,
+also checked by test_ground_station_e2e.py) instead of flying its own; the slow test flies another
+one (seed 2).
 """
 
 from __future__ import annotations
@@ -47,9 +49,9 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def fly(log_dir: Path, max_sim_time_s: float | None) -> Path:
+def fly(log_dir: Path, max_sim_time_s: float | None, seed: int = 1) -> Path:
     cmd = [sys.executable, "-m", "mission.ground_station", "--sitl", "--scenario", "test", "--policy", "myopic",
-           "--seed", "1", "--speedup", "30", "--log-dir", str(log_dir),
+           "--seed", str(seed), "--speedup", "30", "--log-dir", str(log_dir),
            "--zenoh-listen", f"tcp/127.0.0.1:{_free_port()}"]
     if max_sim_time_s is not None:
         cmd += ["--max-sim-time", str(max_sim_time_s)]
@@ -81,10 +83,10 @@ def check_flight_report(run_dir: Path, out: Path) -> dict:
     return ref
 
 
-def test_short_flight_report_equals_recomputation_and_the_ground_stations_summary(tmp_path):
-    run_dir = fly(tmp_path / "logs", max_sim_time_s=330.0)  # past the first drop (about 290 s)
+def test_flight_report_equals_recomputation_and_the_ground_stations_summary(tmp_path, mission_run):
+    run_dir = mission_run["dir"]  # a whole mission: past the first drop (about 290 s)
     ref = check_flight_report(run_dir, tmp_path / "report")
-    assert ref["decisions"] > 0
+    assert ref["decisions"] > 0 and ref["sorties"] > 0
     # A copy cut mid-chunk of the real recorder's file: reported as truncated, numbers over what remains.
     (mcap_path,) = run_dir.glob("*.mcap")
     with open(mcap_path, "rb") as f:
@@ -104,6 +106,6 @@ def test_short_flight_report_equals_recomputation_and_the_ground_stations_summar
 
 @pytest.mark.slow
 def test_full_flight_report(tmp_path):
-    run_dir = fly(tmp_path / "logs", max_sim_time_s=None)
+    run_dir = fly(tmp_path / "logs", max_sim_time_s=None, seed=2)
     ref = check_flight_report(run_dir, tmp_path / "report")
     assert ref["sorties"] > 0
