@@ -47,6 +47,8 @@ __all__ = ["CORE_TYPES", "Actuator", "MissionCore", "ScoutTask", "TankerTask", "
 
 #: The messages the core reads; it ignores every other type (ATTITUDE, VFR_HUD, GPS_RAW_INT ...
 #: are half the traffic), so the ground station does not even queue them for it.
+#: Sim seconds without a HEARTBEAT (vehicles send 1 Hz) before the core counts a vehicle as lost.
+HEARTBEAT_TIMEOUT_S = 5.0
 CORE_TYPES = frozenset({"HEARTBEAT", "GLOBAL_POSITION_INT", "SYS_STATUS", "BATTERY_STATUS", "MISSION_CURRENT",
                         "MISSION_ITEM_REACHED", "MISSION_ACK", "EXTENDED_SYS_STATE", "STATUSTEXT", "FIRE_DETECTION"})
 
@@ -189,6 +191,7 @@ class CoreStats:
     detections: int = 0
     bad_detections: int = 0
     plan_failures: int = 0
+    links_lost: int = 0
 
 
 class MissionCore:
@@ -220,6 +223,8 @@ class MissionCore:
         self._found_by: dict[int, int] = {}
         self._exploited: dict[int, int] = {}
         self._mission_acked: dict[int, float] = {}
+        self._last_heartbeat_t: dict[int, float] = {}
+        self.lost: dict[int, float] = {}  # sysid -> sim time its heartbeat was declared lost
         self._t = 0.0
         self._trigger_wall = self._feed_start = 0.0
         self.started = False
@@ -253,6 +258,11 @@ class MissionCore:
             self._on_detection(msg)
         elif mtype == "MISSION_ACK" and msg.type == 0 and getattr(msg, "mission_type", 0) == 0:
             self._mission_acked[sysid] = self._t
+        elif mtype == "HEARTBEAT":
+            self._last_heartbeat_t[sysid] = self._t
+            if sysid in self.lost:
+                self._link_event(sysid, "back", self.lost.pop(sysid))
+        self._check_heartbeats()
         if not self.started:
             self._maybe_start()
             return
@@ -276,6 +286,21 @@ class MissionCore:
         self._pending.append(det)
 
     # ------------------------------------------------------------------ start
+    def _check_heartbeats(self) -> None:
+        """A vehicle without a HEARTBEAT for ``HEARTBEAT_TIMEOUT_S`` of sim time (while others'
+        messages advance it) is lost: no task goes to it and the policy does not count on it
+        until its heartbeat is back. On sim time, from the messages, so a replay sees the same."""
+        for sysid, t_hb in self._last_heartbeat_t.items():
+            if sysid not in self.lost and self._t - t_hb > HEARTBEAT_TIMEOUT_S:
+                self.lost[sysid] = self._t
+                self.views[sysid].link_ok = False
+                self._link_event(sysid, "lost", t_hb)
+
+    def _link_event(self, sysid: int, status: str, since_t: float) -> None:
+        self.stats.links_lost += status == "lost"
+        self.sink(topics.KEY_LINK, {"t": self._t, "sysid": sysid, "kind": self.views[sysid].kind, "status": status,
+                                    "since_t": since_t})
+
     def _maybe_start(self) -> None:
         want_s, want_t = getattr(self, "_n_expected", (self.sc.scouts.count, self.sc.tankers.count))
         ready = [v for v in self.views.values() if v.has_position and v.n_heartbeats > 0]
@@ -392,7 +417,8 @@ class MissionCore:
             free_at = self._t
             if tv.task is not None and tv.task.status not in ("done", "aborted"):
                 free_at = tv.task.dispatched_t + (tv.task.t_ub_s or 0.0)
-            tankers.append(TankerInfo(e_m=v.e_m, n_m=v.n_m, free_at_s=max(free_at, self._t), loads_left=tv.loads_left))
+            loads = 0 if tid in self.lost else tv.loads_left  # a lost tanker: nothing the policy can count on
+            tankers.append(TankerInfo(e_m=v.e_m, n_m=v.n_m, free_at_s=max(free_at, self._t), loads_left=loads))
         return ObservationInput(
             t_s=self._t, map=self.map, fires=tuple(fires),
             scouts_e_n=tuple((self.views[s].e_m, self.views[s].n_m) for s in self.scout_ids),
@@ -438,7 +464,7 @@ class MissionCore:
         out = []
         for tid, tv in self.tankers.items():
             v = self.views[tid]
-            if tv.loads_left <= 0 or not v.link_ok or tv.reloading_since is not None:
+            if tv.loads_left <= 0 or tid in self.lost or tv.reloading_since is not None:
                 continue
             if tv.task is not None and tv.task.status not in ("done", "aborted"):
                 continue

@@ -43,6 +43,9 @@ TASK: t, tanker, task_id, status ("planned"|"uploaded"|"flying"|"drop"|"done"|"a
     the retardant line's estimated centre and direction (release + throw along the ground track,
     mission.core.release_lead_m) - the field to test fires against the drop_length_m x drop_width_m box;
     for "done": service_time_s (dispatch -> last release)
+LINK (firefight/link): t, sysid, kind, status ("lost" | "back"), since_t (its last HEARTBEAT for "lost",
+    the time it was declared lost for "back"); the core's view on sim time: no HEARTBEAT for
+    mission.core.HEARTBEAT_TIMEOUT_S while other vehicles' messages advance the clock.
 SUMMARY: t, scenario, policy, seed, time_to_find_all_s, time_to_extinguish_all_s, discounted_reward,
     sorties, drops, t_ub_coverage, drop_accuracy, decision_latency_p50_ms, decision_latency_p99_ms,
     fires_total, fires_out, finished (bool), reason,
@@ -65,6 +68,7 @@ __all__ = [
     "KEY_TRACKS",
     "KEY_DECISION",
     "KEY_SUMMARY",
+    "KEY_LINK",
     "KEY_TRUTH_FIRES",
     "KEY_TRUTH_EVENTS",
     "KEY_TRUTH_ALL",
@@ -85,6 +89,7 @@ ZENOH_PREFIX = "firefight"
 KEY_TRACKS = "firefight/tracks"
 KEY_DECISION = "firefight/decision"
 KEY_SUMMARY = "firefight/summary"
+KEY_LINK = "firefight/link"
 KEY_TRUTH_FIRES = "firefight/truth/fires"
 KEY_TRUTH_EVENTS = "firefight/truth/events"
 KEY_TRUTH_ALL = "firefight/truth/**"

@@ -128,3 +128,38 @@ def test_decisions_replay_identically_without_truth(mission_run):
     assert len(live) >= 3
     n = len(live)
     assert [key(d) for d in replayed[:n]] == [key(d) for d in live]
+
+
+def test_tanker_whose_heartbeat_is_lost_gets_no_task_and_is_reported(mission_run):
+    """Replay the recorded vehicle messages, but the tanker falls silent after its first sortie
+    for 300 s of sim time: the core reports it lost ~HEARTBEAT_TIMEOUT_S after its last
+    heartbeat, dispatches nothing to it while lost (the live run did), and reports it back."""
+    from mission.core import HEARTBEAT_TIMEOUT_S
+
+    _, msgs = _read_mcap(mission_run["dir"])
+    sc = load_scenario(mission_run["dir"] / "scenario.toml")
+    live = [p for t, _, _, p in msgs if t == topics.TOPIC_DECISION and p.get("stage") == "dispatch"]
+    tanker = next(p["tanker"] for p in live if p["tanker"] is not None)
+    done = [p for t, _, _, p in msgs if t == topics.topic_tasks(tanker) and p["status"] == "done"]
+    silent_from = done[0]["t"] + 1.0
+    silent_to = silent_from + 300.0
+    assert any(p["tanker"] == tanker and silent_from + HEARTBEAT_TIMEOUT_S + 1 < p["t"] < silent_to for p in live)
+    out = []
+    core = MissionCore(sc, resolve_policy("myopic", sc), RecordingActuator(), lambda k, p: out.append((k, p)),
+                       seed=1, planner=PlannerBridge(sc))
+    parser = mavlink.MAVLink(None)
+    for t, _, _, p in msgs:
+        if t.startswith("/mavlink/in/"):
+            (m,) = parser.parse_buffer(base64.b64decode(p["raw_b64"]))
+            if p["sysid"] == tanker and silent_from <= core.t_s < silent_to:
+                continue  # the tanker's radio is out
+            core.feed(p["sysid"], m)
+    links = [p for k, p in out if k == topics.KEY_LINK and p["sysid"] == tanker]
+    assert [p["status"] for p in links][:2] == ["lost", "back"]
+    lost_t, back_t = links[0]["t"], links[1]["t"]
+    assert silent_from - 1.5 <= links[0]["since_t"] < silent_from  # its last heartbeat
+    assert HEARTBEAT_TIMEOUT_S < lost_t - links[0]["since_t"] <= HEARTBEAT_TIMEOUT_S + 1.0
+    assert silent_to <= back_t <= silent_to + 2.0
+    replayed = [p for k, p in out if k == topics.KEY_DECISION and p.get("stage") == "dispatch"]
+    assert not any(p["tanker"] == tanker for p in replayed if lost_t <= p["t"] < back_t)
+    assert core.stats.links_lost >= 1
