@@ -121,14 +121,14 @@ class _Problem:
         best = (leg, h)
         n = len(grid)
         minima = [k for k in range(n) if grid[k] <= grid[k - 1] and grid[k] <= grid[(k + 1) % n]]
-        for k in sorted(minima, key=grid.__getitem__)[:3]:  # the length is multimodal in the heading
+        for k in sorted(minima, key=grid.__getitem__)[:2]:  # the length is multimodal in the heading
             best = min(best, self._refine(pose, x, y, _GRID[k]))
         return best
 
     def _refine(self, pose, x: float, y: float, g0: float) -> tuple[float, float]:
         """Golden-section search for the best heading within one grid step of ``g0``."""
         lo, hi = g0 - _STEP, g0 + _STEP
-        for _ in range(14):
+        for _ in range(10):
             a, b = hi - _PHI * (hi - lo), lo + _PHI * (hi - lo)
             if self._leg(pose, x, y, a) < self._leg(pose, x, y, b):
                 hi = b
@@ -144,7 +144,9 @@ class _Problem:
         best = (math.inf, 0.0, 0.0)
         for h in (_compass(nx - pose[0], ny - pose[1]), _compass(x - pose[0], y - pose[1]), _compass(nx - x, ny - y)):
             leg = self._leg(pose, x, y, h)
-            total = leg + self._free((x, y, h), nx, ny)[0]
+            # the next leg judged by its free-heading closed form (with a run-in, a lower bound
+            # of it: the grid search for every candidate cost 10x the planning time)
+            total = leg + dubins_to_point((x, y, h), (nx, ny), self.radius)[0]
             if total < best[0]:
                 best = (total, leg, h)
         return best[1], best[2]
