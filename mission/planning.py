@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
-__all__ = ["PlannerBridge", "L1_TURN_FACTOR"]
+__all__ = ["PlannerBridge", "L1_TURN_FACTOR", "ROLL_REVERSAL_S", "pose_along_turn"]
 
 #: The tanker's L1 guidance (L1 ~ 700 m) flies a big turn wider than the bank-limited radius
 #: R = v^2 / (g tan(bank_max)): it holds the full bank only while the L1 point is > 53 degrees
@@ -20,6 +20,24 @@ __all__ = ["PlannerBridge", "L1_TURN_FACTOR"]
 #: R, i.e. a Dubins radius of ~1.4 R. The planner's legs use R_eff = 1.4 R so that T_UB covers
 #: the flown path; the vehicle itself banks to the scenario's bank_max_deg (LIM_ROLL_CD).
 L1_TURN_FACTOR = 1.4
+#: Seconds a tanker flies on along its loiter circle after the hand-over before it turns the
+#: planned way: rolling from the loiter bank into the opposite bank took ~4-6 s (SITL, demo).
+ROLL_REVERSAL_S = 4.0
+
+
+def pose_along_turn(e_m: float, n_m: float, ve_m_s: float, vn_m_s: float, centre_en, dt_s: float):
+    """Pose ``(e, n, compass heading)`` after ``dt_s`` on the circle about ``centre_en`` the
+    vehicle is flying (direction from its velocity); straight on when it is not near a circle."""
+    de, dn = e_m - centre_en[0], n_m - centre_en[1]
+    r2 = de * de + dn * dn
+    if r2 < 50.0 ** 2 or math.hypot(ve_m_s, vn_m_s) < 1.0:
+        return e_m + ve_m_s * dt_s, n_m + vn_m_s * dt_s, math.atan2(ve_m_s, vn_m_s) % (2 * math.pi)
+    omega = (de * vn_m_s - dn * ve_m_s) / r2  # rad/s, counter-clockwise positive (ENU)
+    a = omega * dt_s
+    c, s = math.cos(a), math.sin(a)
+    pe, pn = centre_en[0] + c * de - s * dn, centre_en[1] + s * de + c * dn
+    we, wn = c * ve_m_s - s * vn_m_s, s * ve_m_s + c * vn_m_s
+    return pe, pn, math.atan2(we, wn) % (2 * math.pi)
 
 
 class PlannerBridge:
@@ -43,17 +61,21 @@ class PlannerBridge:
 
     def _tanker_state(self, core, tid: int):
         """The tanker as the planner sees it. The bound must include the mission hand-over
-        (upload and AUTO, measured on earlier sorties, in sim seconds) and the autopilot's
+        (upload and AUTO, measured on earlier sorties, in sim seconds) plus the roll reversal,
+        with the pose moved on along the loiter circle for that time, and the autopilot's
         effective turn radius (``L1_TURN_FACTOR`` times the scenario's bank-limited radius; the
         vehicle's LIM_ROLL_CD is the scenario's bank_max_deg); the run-in is in
         ``PlannerConfig.run_in_m`` (from ``[tankers] run_in_m``, as ``core.drop_run`` flies it)."""
         v = core.views[tid]
         tv = core.tankers[tid]
         left_s = self.sc.tankers.battery_s * max(v.battery_pct, 0.0) / 100.0 if v.battery_pct >= 0 else None
+        # Where it will be when it starts to turn the planned way: on along its loiter circle
+        # about the staging point for the hand-over and the roll reversal.
+        lead_s = core.handover_estimate_s() + ROLL_REVERSAL_S
+        e, n, h = pose_along_turn(v.e_m, v.n_m, v.ve_m_s, v.vn_m_s, tv.staging_en, lead_s)
         st = self._planner.TankerState.from_scenario(
-            self.sc, id=tid, position_m=(v.e_m, v.n_m), heading_rad=math.radians(v.heading_deg),
-            loads_remaining=tv.loads_left, battery_time_left_s=left_s,
-            available_at_s=core.t_s + core.handover_estimate_s())
+            self.sc, id=tid, position_m=(e, n), heading_rad=h, loads_remaining=tv.loads_left,
+            battery_time_left_s=left_s, available_at_s=core.t_s + lead_s)
         return dataclasses.replace(st, min_turn_radius_m=st.min_turn_radius_m * L1_TURN_FACTOR,
                                    omega_max_rad_s=st.omega_max_rad_s / L1_TURN_FACTOR)
 

@@ -122,3 +122,26 @@ def test_release_estimate_moves_the_last_report_onto_the_release_line():
     # a report far from the line (not the line being flown) is kept as it is
     far = MissionCore.release_estimate(SimpleNamespace(sc=sc), v, (rel[0] + 2000 * u[0], rel[1] + 2000 * u[1], *u))
     assert (far["release_e_m"], far["release_n_m"]) == pytest.approx((p[0], p[1]))
+
+
+@pytest.mark.parametrize("ccw", [True, False])
+def test_pose_along_turn_matches_integrated_circle_flight(ccw):
+    """The planner's start pose: flown on along the loiter circle (Euler-integrated here)."""
+    from mission.planning import pose_along_turn
+
+    centre, r, speed, dt_s = np.array([1000.0, -500.0]), 600.0, 60.0, 7.0
+    ang = math.radians(30.0)
+    p = centre + r * np.array([math.cos(ang), math.sin(ang)])
+    sgn = 1.0 if ccw else -1.0
+    tangent = sgn * np.array([-math.sin(ang), math.cos(ang)])
+    vel = speed * tangent
+    e, n, h = pose_along_turn(p[0], p[1], vel[0], vel[1], centre, dt_s)
+    q, v = p.copy(), vel.copy()
+    steps = 20000
+    for _ in range(steps):  # centripetal acceleration v^2 / r towards the centre
+        acc = -(q - centre) / np.linalg.norm(q - centre) * speed ** 2 / r
+        v = v + acc * dt_s / steps
+        v *= speed / np.linalg.norm(v)
+        q = q + v * dt_s / steps
+    assert math.hypot(e - q[0], n - q[1]) < 1.0
+    assert abs((h - math.atan2(v[0], v[1]) + math.pi) % (2 * math.pi) - math.pi) < 1e-2
