@@ -10,7 +10,10 @@ Q is of order one.
 
 Deviations (docs/POLICY.md): replay over stored SARSA tuples as in Alg. 1 (so the bootstrap action
 a_j is the behaviour action, as in SARSA); sparse ("lazy") Adam on the two embedding tables, which
-updates only rows that appear in a batch; behaviour epsilon decays linearly.
+updates only rows that appear in a batch; behaviour epsilon decays linearly; the observation and
+action are encoded by ``TrainConfig.encoder`` (default ``coarse-relative-v2``, ``policy.relative``:
+coarse + scout-centred maps; ``landscape-v1`` = the full-grid maps of round 1). A checkpoint's
+``arch.encoder`` decides how it is fed (``featurize_for``), so v1 checkpoints keep working.
 """
 
 from __future__ import annotations
