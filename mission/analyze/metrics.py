@@ -226,6 +226,16 @@ def discounted_reward_curve(log: RunLog, truth: TruthIndex) -> list[tuple[float,
     return out
 
 
+def _footprint_centre(task: dict) -> tuple[np.ndarray, float]:
+    """Where the retardant landed: the recorded footprint centre and heading when the log has them
+    (ground stations since the release-point fix), else the tanker's reported position at the drop."""
+    fe, fn = task.get("footprint_e_m"), task.get("footprint_n_m")
+    if isinstance(fe, (int, float)) and isinstance(fn, (int, float)):
+        h = task.get("footprint_heading_deg", task.get("heading_deg"))
+        return np.array([float(fe), float(fn)]), float(h or 0.0)
+    return np.array([task["drop_e_m"], task["drop_n_m"]]), float(task.get("heading_deg") or 0.0)
+
+
 def drop_table(log: RunLog, truth: TruthIndex) -> list[dict]:
     length = _scenario_value(log, "tankers", "drop_length_m", 120.0)
     width = _scenario_value(log, "tankers", "drop_width_m", 40.0)
@@ -233,8 +243,8 @@ def drop_table(log: RunLog, truth: TruthIndex) -> list[dict]:
     for t, task in log.tasks():
         if task.get("status") != "drop" or task.get("drop_e_m") is None:
             continue
-        p = np.array([task["drop_e_m"], task["drop_n_m"]])
-        h = math.radians(float(task.get("heading_deg") or 0.0))
+        p, h_deg = _footprint_centre(task)
+        h = math.radians(h_deg)
         fires = truth.fires_at(t, dying_too=True)
         hit = False
         for q in fires.values():
@@ -245,7 +255,7 @@ def drop_table(log: RunLog, truth: TruthIndex) -> list[dict]:
         _, miss = _nearest(fires, p)
         referee = any(abs(te - t) <= 1.0 for te in truth.drop_event_t)
         rows.append({"t": t, "tanker": task["tanker"], "task_id": task["task_id"], "e_m": float(p[0]),
-                     "n_m": float(p[1]), "heading_deg": float(task.get("heading_deg") or 0.0), "hit": hit,
+                     "n_m": float(p[1]), "heading_deg": h_deg, "hit": hit,
                      "referee_hit": referee, "miss_m": miss if math.isfinite(miss) else None})
     return rows
 

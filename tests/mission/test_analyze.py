@@ -188,8 +188,11 @@ def _snapshot_replay(recs: dict, sc, tasks: pd.DataFrame) -> dict:
     hits, misses = [], []
     for _, d in drops.iterrows():
         _ids, xy = snap.at(d._t, strictly_before=True)
-        h = math.radians(d.heading_deg)
-        rel = xy - [d.drop_e_m, d.drop_n_m]
+        if "footprint_e_m" in d and pd.notna(d.footprint_e_m):  # logs that record the footprint centre
+            h, centre = math.radians(d.footprint_heading_deg), [d.footprint_e_m, d.footprint_n_m]
+        else:
+            h, centre = math.radians(d.heading_deg), [d.drop_e_m, d.drop_n_m]
+        rel = xy - centre
         along = rel @ [math.sin(h), math.cos(h)]
         across = rel @ [math.cos(h), -math.sin(h)]
         hits.append(bool(np.any((np.abs(along) <= L / 2) & (np.abs(across) <= W / 2))))
