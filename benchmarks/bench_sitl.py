@@ -10,9 +10,12 @@ import socket
 import statistics
 import time
 
+from benchmarks.bench_flight import _time_bare  # JSBSim alone: the ceiling, measured one way
+
 __all__ = ["run"]
 
 _CMD = "python -m benchmarks sitl"
+
 
 
 def _sink_port() -> tuple[socket.socket, int]:
@@ -38,26 +41,6 @@ def _send_targets(team, scenario) -> None:
         tgt = getattr(v, "_bench_target", None)
         if tgt is not None:
             v.goto(tgt[0], tgt[1], scenario.scouts.altitude_m)
-
-
-def _time_bare(scenario, sim_s: float) -> float:
-    from sitl.vehicles import ScoutVehicle, make_team
-
-    fdms = []
-    for v in make_team(scenario):
-        fdm = v.fdm
-        if isinstance(v, ScoutVehicle):  # airborne hover on the F450's own rate loops
-            fdm["ic/h-agl-ft"] = 100.0
-            fdm.run_ic()
-            fdm["fcs/ScasEngage"] = 1.0
-            fdm["fcs/throttle-cmd-norm"] = v.ap.params["MOT_THST_HOVER"]
-        fdms.append(fdm)
-    n = int(sim_s * scenario.sim.jsbsim_rate_hz)
-    t0, c0 = time.perf_counter(), time.process_time()
-    for _ in range(n):
-        for fdm in fdms:
-            fdm.run()
-    return sim_s / (time.perf_counter() - t0), sim_s / (time.process_time() - c0)
 
 
 def _time_vehicles(scenario, sim_s: float, warm_s: float) -> float:
