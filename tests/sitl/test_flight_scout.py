@@ -6,10 +6,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from mission_items import wp as _wp
 
 from sitl.geo import LocalFrame
 from sitl.scenario import load_scenario
-from sitl.vehicle_api import CopterMode, MavResult, MissionItem, SimVehicle
+from sitl.vehicle_api import CopterMode, MavResult, SimVehicle
 from sitl.vehicles import ScoutVehicle
 
 pytest.importorskip("jsbsim")
@@ -31,15 +32,6 @@ def _fly(v, t_end_s, dt_s=0.25, until=None):
         if until is not None and until(v):
             break
     return np.array(rows)
-
-
-def _wp(frame, seq, cmd, e=0.0, n=0.0, alt=0.0, **kw):
-    if e == 0.0 and n == 0.0:
-        x = y = 0
-    else:
-        lat, lon, _ = frame.to_latlon(e, n)
-        x, y = int(round(lat * 1e7)), int(round(lon * 1e7))
-    return MissionItem(seq=seq, command=cmd, x=x, y=y, z=alt, **kw)
 
 
 def test_scout_satisfies_the_vehicle_contract(scenario):

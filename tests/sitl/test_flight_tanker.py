@@ -8,11 +8,12 @@ import math
 
 import numpy as np
 import pytest
+from mission_items import wp as _wp
 
 from sitl.autopilot.guidance import retardant_throw_m
 from sitl.geo import LocalFrame
 from sitl.scenario import load_scenario
-from sitl.vehicle_api import DROP_SERVO_CHANNEL, DROP_SERVO_PWM_RELEASE, MavResult, MissionItem, PlaneMode, SimVehicle
+from sitl.vehicle_api import DROP_SERVO_CHANNEL, DROP_SERVO_PWM_RELEASE, MavResult, PlaneMode, SimVehicle
 from sitl.vehicles import TankerVehicle, holding_radius_m, make_team
 from sitl.world import FireWorld
 
@@ -22,15 +23,6 @@ pytest.importorskip("jsbsim")
 @pytest.fixture(scope="module")
 def scenario():
     return load_scenario("test")
-
-
-def _wp(frame, seq, cmd, e=0.0, n=0.0, alt=0.0, **kw):
-    if e == 0.0 and n == 0.0:
-        x = y = 0
-    else:
-        lat, lon, _ = frame.to_latlon(e, n)
-        x, y = int(round(lat * 1e7)), int(round(lon * 1e7))
-    return MissionItem(seq=seq, command=cmd, x=x, y=y, z=alt, **kw)
 
 
 def _fly(v, t_end_s, dt_s=0.5, until=None, events=None):
