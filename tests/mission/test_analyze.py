@@ -59,6 +59,19 @@ def lam_max(c) -> float:
     return (a + d) / 2 + math.sqrt(((a - d) / 2) ** 2 + b * b)
 
 
+def _match_tracks(tracks, ids, xy, sc, found: set, errs: list) -> None:
+    """Confirmed tracks near a true fire mark it found and add (error e, error n, std e, std n)."""
+    for tr in tracks:
+        if not tr["confirmed"] or not len(ids):
+            continue
+        dist = np.hypot(*(xy - [tr["e_m"], tr["n_m"]]).T)
+        k = int(np.argmin(dist))
+        if dist[k] <= max(sc.mission.teb_radius_m, 3 * math.sqrt(lam_max(tr["cov_en_m2"]))):
+            found.add(int(ids[k]))
+            c = tr["cov_en_m2"]
+            errs.append((tr["e_m"] - xy[k, 0], tr["n_m"] - xy[k, 1], math.sqrt(c[0]), math.sqrt(c[3])))
+
+
 def reference(recs: dict, sc, truth_from: str = "world") -> dict:
     """Every summary metric, recomputed without mission.analyze.
 
@@ -138,15 +151,7 @@ def _world_replay(recs: dict, sc, tasks: pd.DataFrame) -> dict:
         ids, xy = w.positions()
         for s in by_t_states.get(t, []):
             found |= {int(i) for i, q in zip(ids, xy) if np.hypot(*(q - [s["e_m"], s["n_m"]])) <= s["u_m"] * r_fp}
-        for tr in (by_t_tracks.get(t) or {}).get("tracks", []):
-            if not tr["confirmed"] or not len(ids):
-                continue
-            dist = np.hypot(*(xy - [tr["e_m"], tr["n_m"]]).T)
-            k = int(np.argmin(dist))
-            if dist[k] <= max(sc.mission.teb_radius_m, 3 * math.sqrt(lam_max(tr["cov_en_m2"]))):
-                found.add(int(ids[k]))
-                c = tr["cov_en_m2"]
-                errs.append((tr["e_m"] - xy[k, 0], tr["n_m"] - xy[k, 1], math.sqrt(c[0]), math.sqrt(c[3])))
+        _match_tracks((by_t_tracks.get(t) or {}).get("tracks", []), ids, xy, sc, found, errs)
         if t_find is None and set(int(i) for i in ids) <= found:
             t_find = t
     e = np.array(errs).reshape(-1, 4)
@@ -213,15 +218,7 @@ def _snapshot_replay(recs: dict, sc, tasks: pd.DataFrame) -> dict:
             near = np.hypot(*(xy - [obj["e_m"], obj["n_m"]]).T) <= obj["u_m"] * r_fp
             found |= set(ids[near].tolist())
         elif kind == 1:
-            for tr in obj["tracks"]:
-                if not tr["confirmed"] or not len(ids):
-                    continue
-                dist = np.hypot(*(xy - [tr["e_m"], tr["n_m"]]).T)
-                k = int(np.argmin(dist))
-                if dist[k] <= max(sc.mission.teb_radius_m, 3 * math.sqrt(lam_max(tr["cov_en_m2"]))):
-                    found.add(int(ids[k]))
-                    c = tr["cov_en_m2"]
-                    errs.append((tr["e_m"] - xy[k, 0], tr["n_m"] - xy[k, 1], math.sqrt(c[0]), math.sqrt(c[3])))
+            _match_tracks(obj["tracks"], ids, xy, sc, found, errs)
         alive = {int(i) for i, ti in zip(ign.spot_id, ign._t) if ti <= t and snap.out_t.get(i, np.inf) > t}
         if t_find is None and len(ign) and alive <= found:
             t_find = t
