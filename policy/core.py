@@ -121,6 +121,7 @@ class FirefightCore:
         self.obs_vel_std = (self.sigma_m * math.sqrt(12.0 / (n_obs * (n_obs**2 - 1))) / dt
                             if n_obs > 1 else self.cfg.initial_speed_std_m_s)
         self.q_pos = scenario.estimator.q_pos_m2_s
+        self._cell_hi = np.array([scenario.map.width_cells - 1, scenario.map.height_cells - 1], dtype=np.int64)
         self.world: FireWorld | None = None
 
     # ------------------------------------------------------------------ episode set-up
@@ -148,6 +149,8 @@ class FirefightCore:
         self.value = {sid: 100.0 * v / tot for sid, v in i0.items()}
         self.found_t: dict[int, float] = {}
         self.reward_log: list[tuple[float, float]] = []
+        self.reward_scout: list[int] = []  # per reward_log entry: the scout whose exploit made the drop
+        self._drop_scout = -1
         self.n_decisions = 0
         self.n_drops = 0
         self.done = False
@@ -227,6 +230,7 @@ class FirefightCore:
                     r = self.value.pop(ev.spot_id, 0.0)
                     if r > 0.0:
                         self.reward_log.append((ev.t_s, r))
+                        self.reward_scout.append(self._drop_scout)
                 else:
                     self.value.pop(ev.spot_id, None)
                 if ev.spot_id in self.initial_ids and ev.spot_id not in self.found_t:
@@ -305,11 +309,9 @@ class FirefightCore:
         times = self.t + (d0 + ch.cum2[p : p + k] - ch.cum2[p]) / v
         n_ok = max(int(np.searchsorted(times, self.t + self.cfg.explore_max_s, side="right")), 1)
         xy, times = xy[:n_ok], times[:n_ok]
-        ids, q = self.world.positions()
-        unknown = np.array([sid not in self._by_spot for sid in ids], dtype=bool)
+        ids, q = self.world.positions(exclude=self._by_spot)  # the unknown live spots
         stop, seen = n_ok - 1, ()
-        if unknown.any():
-            ids, q = ids[unknown], q[unknown]
+        if len(ids):
             sc_cells, sp_cells = self._cells(xy), self._cells(q)
             r = self.fov // 2
             inside = (np.abs(sc_cells[:, None, 0] - sp_cells[None, :, 0]) <= r) & (
@@ -344,25 +346,24 @@ class FirefightCore:
         self._reserve(k, t_drop, pe, pn)
         tr.exploited += 1
         tr.pending += 1
-        self._push(t_drop, _DROP, (k, tid, pe, pn, heading))
+        self._push(t_drop, _DROP, (k, tid, pe, pn, heading, i))
         self._push(max(t + t_ub, t_drop) if math.isfinite(t_ub) else t_drop, _IDLE, (i, None, tid))
 
     def _detect_around(self, i: int, t: float) -> None:
         """While observing, the scout also sees unknown spots inside its FOV box."""
-        ids, q = self.world.positions()
+        ids, q = self.world.positions(exclude=self._by_spot)
         if not len(ids):
             return
         here = self._cells(np.array([self.scout_pos[i]]))[0]
         near = np.all(np.abs(self._cells(q) - here) <= self.fov // 2, axis=1)
         for sid in ids[near]:
-            if int(sid) not in self._by_spot:
-                self._observe(int(sid), t, i, self.obs_pos_std, self.obs_vel_std)
+            self._observe(int(sid), t, i, self.obs_pos_std, self.obs_vel_std)
 
     def _cells(self, xy: np.ndarray) -> np.ndarray:
         """Integer ``(ix, iy)`` cells of ENU points, clipped onto the map (the FOV is counted in cells)."""
         m = self.sc.map
         c = np.floor(np.asarray(xy, dtype=float) / m.cell_size_m).astype(np.int64)
-        return np.clip(c, 0, [m.width_cells - 1, m.height_cells - 1])
+        return np.minimum(np.maximum(c, 0), self._cell_hi)
 
     def _intercept(self, tk: _Tanker, tr: _Track, t: float):
         """True drop time on the predicted track: smallest root of |d + w tau| = v tau."""
@@ -389,14 +390,16 @@ class FirefightCore:
             tk.free_at += team.reload_time_s
             tk.e, tk.n, tk.loads = team.airbase_e_m, team.airbase_n_m, team.capacity_drops
 
-    def _do_drop(self, k: int, tid: int, pe: float, pn: float, heading: float) -> None:
+    def _do_drop(self, k: int, tid: int, pe: float, pn: float, heading: float, scout: int) -> None:
         tc = self.sc.tankers
         self.world.apply_drop(DropFootprint(pe, pn, heading, tc.drop_length_m, tc.drop_width_m))
         self.n_drops += 1
         tr = self.tracks.get(tid)
         if tr is not None:
             tr.pending = max(tr.pending - 1, 0)
+        self._drop_scout = scout  # retardant kills happen only inside apply_drop: this drop's scout earned them
         self._scan_world_events()
+        self._drop_scout = -1
 
     # ------------------------------------------------------------------ results
     def metrics(self) -> EpisodeMetrics:

@@ -19,6 +19,7 @@ a multi-hot action map). ``cells`` is ``(B,)`` for one slot or ``(B, slots)``; -
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 import torch
 from torch import nn
@@ -121,9 +122,61 @@ class NumpyQ:
         self.n_cells, self.n_act = net.n_cells, net.n_act
 
     def q_all(self, obs_index, obs_value, g, cells, f) -> np.ndarray:
+        """Q of all candidates; the compiled kernel for the v2 two-row actions, numpy otherwise."""
+        if cells.ndim == 2:
+            return _q_all_kernel(obs_index, obs_value, g, cells, f, self.w_obs, self.w_act, self.w_g, self.b1,
+                                 self.w_f, self.w2, self.b2, self.w3, self.b3)
+        return self.q_all_numpy(obs_index, obs_value, g, cells, f)
+
+    def q_all_numpy(self, obs_index, obs_value, g, cells, f) -> np.ndarray:
         base = obs_value @ self.w_obs[obs_index] + g @ self.w_g + self.b1
         rows = np.where(cells < 0, self.n_act, cells)
         a = self.w_act[rows]
         h1 = np.maximum(base + (a.sum(axis=1) if rows.ndim == 2 else a) + f @ self.w_f, 0.0)
         h2 = np.maximum(h1 @ self.w2 + self.b2, 0.0)
         return h2 @ self.w3 + self.b3
+
+
+def _q_all_loops(obs_index, obs_value, g, rows, f, w_obs, w_act, w_g, b1, w_f, w2, b2, w3, b3):
+    """``NumpyQ.q_all_numpy`` as explicit loops (compiled): same float32 maths, another summation order."""
+    h = w_obs.shape[1]
+    base = b1.copy()
+    for k in range(obs_index.shape[0]):
+        v, r = obs_value[k], obs_index[k]
+        for u in range(h):
+            base[u] += v * w_obs[r, u]
+    for k in range(g.shape[0]):
+        v = g[k]
+        for u in range(h):
+            base[u] += v * w_g[k, u]
+    n = rows.shape[0]
+    h1 = np.empty((n, h), dtype=np.float32)
+    for c in range(n):
+        for u in range(h):
+            h1[c, u] = base[u]
+        for s in range(rows.shape[1]):
+            r = rows[c, s]
+            if r >= 0:
+                for u in range(h):
+                    h1[c, u] += w_act[r, u]
+        for k in range(f.shape[1]):
+            v = f[c, k]
+            if v != 0.0:
+                for u in range(h):
+                    h1[c, u] += v * w_f[k, u]
+        for u in range(h):
+            if h1[c, u] < 0.0:
+                h1[c, u] = 0.0
+    h2 = h1 @ w2
+    out = np.empty(n, dtype=np.float32)
+    for c in range(n):
+        acc = np.float32(b3)
+        for u in range(h2.shape[1]):
+            x = h2[c, u] + b2[u]
+            if x > 0.0:
+                acc += x * w3[u]
+        out[c] = acc
+    return out
+
+
+_q_all_kernel = numba.njit(cache=True)(_q_all_loops)

@@ -20,14 +20,18 @@ factored one-pass evaluation of all l + 1 candidates (``policy.qnet``) is unchan
 
 from __future__ import annotations
 
+import itertools
 import math
+import operator
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from .encoding import _INTENSITY_SCALE_KW_M, MapSpec, ObservationInput, fire_arrays
 
-__all__ = ["ENCODER_V1", "ENCODER_V2", "ENCODERS", "CoarseGrid", "relative_observation", "relative_action_rows"]
+__all__ = ["ENCODER_V1", "ENCODER_V2", "ENCODERS", "CoarseGrid", "relative_observation", "relative_action_rows",
+           "FastEncoderV2"]
 
 ENCODER_V1 = "landscape-v1"
 ENCODER_V2 = "coarse-relative-v2"
@@ -137,3 +141,157 @@ def relative_action_rows(inp: ObservationInput, grid: CoarseGrid, fa: dict | Non
     rows[1:, 0] = grid.abs_cell(fx, fy)
     rows[1:, 1] = grid.n_abs + grid.ego_cell(fx, fy, int(sx[0]), int(sy[0]))
     return rows
+
+
+class FastEncoderV2:
+    """The whole ``coarse-relative-v2`` network input of one decision, compiled (numba).
+
+    Same numbers, in the same order and dtypes, as ``relative_observation`` +
+    ``relative_action_rows`` + ``encoding.global_features`` + ``encoding.action_features`` (the
+    readable reference, kept for tests: ``tests/policy/test_policy_fast_encoder.py`` checks bit
+    equality over whole episodes of every shipped scenario). It exists because the prediction
+    budget is ~40 us per decision (``make bench``); the reference spends ~140 us, almost all of it
+    numpy call overhead on ~20-element arrays. Returns ``(obs_index, obs_value, g, rows, f)``.
+    """
+
+    def __init__(self, grid: CoarseGrid, team):
+        self.grid, self.team = grid, team
+        m = grid.map
+        self.fconst = np.array([m.cell_size_m, team.scout_speed_m_s, team.observe_time_s, team.tanker_speed_m_s,
+                                team.z_alpha, team.airbase_e_m, team.airbase_n_m, team.reload_time_s], dtype=float)
+        self.iconst = np.array([m.width_cells - 1, m.height_cells - 1, grid.pool, grid.gw, grid.gh, grid.ew,
+                                grid.n_abs, grid.n_ego], dtype=np.int64)
+        self.get = operator.attrgetter("e_m", "n_m", "intensity_kw_m", "pos_std_m", "exploited_count",
+                                       "speed_m_s", "speed_std_m_s", "being_serviced", "found_by")
+
+    def __call__(self, inp: ObservationInput):
+        n = len(inp.fires)
+        a = np.fromiter(itertools.chain.from_iterable(map(self.get, inp.fires)), float, 9 * n).reshape(n, 9)
+        sc = np.array(inp.scouts_e_n, dtype=float).reshape(-1, 2)
+        tk = np.array([(k.e_m, k.n_m, k.free_at_s, k.loads_left) for k in inp.tankers], dtype=float).reshape(-1, 4)
+        return _encode_v2(a, sc, tk, inp.agent_index, float(inp.t_s), float(inp.explore_progress),
+                          self.fconst, self.iconst)
+
+
+def _coarse(x: float, y: float, cs: float, w1: int, h1: int, pool: int):
+    ix = min(max(math.floor(x / cs), 0.0), float(w1))
+    iy = min(max(math.floor(y / cs), 0.0), float(h1))
+    return int(ix) // pool, int(iy) // pool
+
+
+def _encode_v2_py(a, sc, tk, me, t, progress, fc, ic):
+    """Kernel of :class:`FastEncoderV2` (compiled with numba below; this plain function is the same code)."""
+    cs, v_scout, t_obs, v_tk, z_alpha, base_e, base_n, reload_s = fc[0], fc[1], fc[2], fc[3], fc[4], fc[5], fc[6], fc[7]
+    w1, h1, pool, gw, gh, ew, na, ne = ic[0], ic[1], ic[2], ic[3], ic[4], ic[5], ic[6], ic[7]
+    nf, ns, nt = a.shape[0], sc.shape[0], tk.shape[0]
+    e0 = 4 * na
+    sx, sy = _coarse(sc[me, 0], sc[me, 1], cs, w1, h1, pool)
+    cap = 6 * nf + 2 * ns + 2 * nt
+    idx = np.empty(cap, dtype=np.int64)
+    val = np.empty(cap, dtype=np.float32)
+    rows = np.empty((nf + 1, 2), dtype=np.int64)
+    rows[0, 0] = -1
+    rows[0, 1] = -1
+    fabs = np.empty(nf, dtype=np.int64)
+    fego = np.empty(nf, dtype=np.int64)
+    inten = np.empty(nf)
+    serv = np.empty(nf)
+    for j in range(nf):
+        cx, cy = _coarse(a[j, 0], a[j, 1], cs, w1, h1, pool)
+        fabs[j] = cy * gw + cx
+        fego[j] = (cy - sy + gh - 1) * ew + (cx - sx + gw - 1)
+        inten[j] = a[j, 2] / 1000.0
+        serv[j] = 0.5 * min(a[j, 4], 4.0) + a[j, 7]
+        rows[j + 1, 0] = fabs[j]
+        rows[j + 1, 1] = na + fego[j]
+    aval = np.empty(ns + nt)
+    acx = np.empty(ns + nt, dtype=np.int64)
+    acy = np.empty(ns + nt, dtype=np.int64)
+    n_free = 0
+    for k in range(ns + nt):
+        if k < ns:
+            x, y = sc[k, 0], sc[k, 1]
+            aval[k] = 1.0 if k == me else 0.5
+        else:
+            x, y = tk[k - ns, 0], tk[k - ns, 1]
+            free = tk[k - ns, 2] <= t
+            aval[k] = 0.25 if free else -0.25
+            n_free += 1 if free else 0
+        acx[k], acy[k] = _coarse(x, y, cs, w1, h1, pool)
+    m = 0
+    # order of the reference: 3 absolute fire maps, absolute agents, 2 egocentric fire maps, other scouts, tankers
+    for blk in range(3):
+        for j in range(nf):
+            if blk == 0:
+                v = inten[j]
+            elif blk == 1:
+                v = min(a[j, 3] / cs, 10.0) / 10.0
+            else:
+                v = serv[j]
+            v32 = np.float32(v)
+            if v32 != 0.0:
+                idx[m] = blk * na + fabs[j]
+                val[m] = v32
+                m += 1
+    for k in range(ns + nt):
+        v32 = np.float32(aval[k])
+        if v32 != 0.0:
+            idx[m] = 3 * na + acy[k] * gw + acx[k]
+            val[m] = v32
+            m += 1
+    for blk in range(2):
+        for j in range(nf):
+            v32 = np.float32(inten[j] if blk == 0 else serv[j])
+            if v32 != 0.0:
+                idx[m] = e0 + blk * ne + fego[j]
+                val[m] = v32
+                m += 1
+    for k in range(ns + nt):
+        if k == me:
+            continue
+        v32 = np.float32(aval[k])
+        if v32 != 0.0:
+            off = e0 + 2 * ne if k < ns else e0 + 3 * ne
+            idx[m] = off + (acy[k] - sy + gh - 1) * ew + (acx[k] - sx + gw - 1)
+            val[m] = v32
+            m += 1
+    g = np.empty(4, dtype=np.float32)
+    g[0] = t / 3600.0
+    g[1] = nf / 30.0
+    g[2] = n_free / max(nt, 1)
+    tot = 0.0
+    for j in range(nf):
+        tot += a[j, 2]
+    g[3] = tot / 10000.0
+    f = np.zeros((nf + 1, 9), dtype=np.float32)
+    f[0, 0] = 1.0
+    f[0, 1] = progress
+    pe, pn = sc[me, 0], sc[me, 1]
+    for j in range(nf):
+        travel = math.hypot(a[j, 0] - pe, a[j, 1] - pn) / v_scout
+        ready = t + travel + t_obs
+        zeta = max(a[j, 5], 0.0) + z_alpha * max(a[j, 6], 0.0)
+        best = math.inf
+        if v_tk > zeta:
+            for k in range(nt):
+                t0 = max(ready, tk[k, 2])
+                te, tn = tk[k, 0], tk[k, 1]
+                if tk[k, 3] <= 0:
+                    t0 = t0 + math.hypot(base_e - te, base_n - tn) / v_tk + reload_s
+                    te, tn = base_e, base_n
+                wait = t0 - ready
+                b = wait + (math.hypot(a[j, 0] - te, a[j, 1] - tn) + zeta * wait) / (v_tk - zeta)
+                best = min(best, b)
+        r = j + 1
+        f[r, 2] = travel / 100.0
+        f[r, 3] = inten[j]
+        f[r, 4] = min(a[j, 3], 100.0) / 10.0
+        f[r, 5] = min(a[j, 4], 4.0) / 2.0
+        f[r, 6] = a[j, 7]
+        f[r, 7] = min(best, 3600.0) / 100.0
+        f[r, 8] = 1.0 if a[j, 8] == me else 0.0
+    return idx[:m].copy(), val[:m].copy(), g, rows, f
+
+
+_coarse = numba.njit(cache=True)(_coarse)
+_encode_v2 = numba.njit(cache=True)(_encode_v2_py)

@@ -39,11 +39,14 @@ def run_learning_episode(core: FirefightCore, seed: int, learner, eps: float, rn
     pending: list = [None] * core.n_scouts  # [features, action, t_i, B]
     n_log = 0
 
+    own = getattr(learner.cfg, "credit", "team") == "own"
+
     def credit():
         nonlocal n_log
-        for t_k, r in core.reward_log[n_log:]:
-            for p in pending:
-                if p is not None and t_k > p[2]:
+        for k in range(n_log, len(core.reward_log)):
+            t_k, r = core.reward_log[k]
+            for j, p in enumerate(pending):
+                if p is not None and t_k > p[2] and (not own or core.reward_scout[k] == j):
                     p[3] += gamma ** (t_k - p[2]) * r * REWARD_SCALE
         n_log = len(core.reward_log)
 

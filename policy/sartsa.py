@@ -39,12 +39,22 @@ from .encoding import (
     global_features,
 )
 from .qnet import FactoredQNet, NumpyQ
-from .relative import ENCODER_V1, ENCODER_V2, ENCODERS, CoarseGrid, relative_action_rows, relative_observation
+from .relative import (
+    ENCODER_V1,
+    ENCODER_V2,
+    ENCODERS,
+    CoarseGrid,
+    FastEncoderV2,
+    relative_action_rows,
+    relative_observation,
+)
 
-__all__ = ["TrainConfig", "Features", "featurize", "featurize_for", "make_net", "ReplayBuffer", "Learner",
+__all__ = ["TrainConfig", "Features", "featurize", "featurize_reference", "featurize_for", "make_net", "ReplayBuffer",
+           "Learner",
            "REWARD_SCALE", "ENCODER_V1", "ENCODER_V2"]
 
 REWARD_SCALE = 0.01
+CREDITS = ("team", "own")
 
 
 @dataclass(frozen=True)
@@ -66,10 +76,13 @@ class TrainConfig:
     eval_every: int = 0  # 0: no greedy evaluation episodes during training
     encoder: str = ENCODER_V2  # "landscape-v1" = full-grid maps (the 2000-episode run), see policy.relative
     coarse_target_cells: int = 20  # v2: the coarse grid has about this many cells per side
+    credit: str = "team"  # "team": B_i gets every team reward (paper); "own": only rewards of drops scout i ordered
 
     def __post_init__(self):
         if self.encoder not in ENCODERS:
             raise ValueError(f"encoder must be one of {ENCODERS}, got {self.encoder!r}")
+        if self.credit not in CREDITS:
+            raise ValueError(f"credit must be one of {CREDITS}, got {self.credit!r}")
 
     def epsilon(self, episode: int) -> float:
         n = max(self.episodes * self.eps_decay_fraction, 1.0)
@@ -90,6 +103,20 @@ class Features:
 
 def featurize(inp: ObservationInput, team: TeamModel, encoder: str = ENCODER_V1, pool: int = 1) -> Features:
     """The network input of one decision for ``encoder`` (v2 needs the coarse grid's ``pool``)."""
+    if encoder == ENCODER_V2:
+        key = (inp.map, pool, team)
+        enc = _FAST.get(key)
+        if enc is None:
+            enc = _FAST[key] = FastEncoderV2(CoarseGrid(inp.map, pool), team)
+        return Features(*enc(inp))
+    return featurize_reference(inp, team, encoder, pool)
+
+
+_FAST: dict = {}
+
+
+def featurize_reference(inp: ObservationInput, team: TeamModel, encoder: str = ENCODER_V1, pool: int = 1) -> Features:
+    """Same as :func:`featurize`, built from the readable per-part encoders (the tests' reference)."""
     fa = fire_arrays(inp)
     g, f = global_features(inp, team, fa), action_features(inp, team, fa)
     if encoder == ENCODER_V2:
@@ -101,6 +128,12 @@ def featurize(inp: ObservationInput, team: TeamModel, encoder: str = ENCODER_V1,
 
 
 def featurize_for(net: FactoredQNet, inp: ObservationInput, team: TeamModel) -> Features:
+    if net.encoder == ENCODER_V2:
+        enc = getattr(net, "_fast_encoder", None)
+        if enc is None or enc.team is not team or enc.grid.map != inp.map:
+            enc = FastEncoderV2(CoarseGrid(inp.map, net.pool_cells), team)
+            object.__setattr__(net, "_fast_encoder", enc)  # a plain attribute, not a sub-module or buffer
+        return Features(*enc(inp))
     return featurize(inp, team, net.encoder, net.pool_cells)
 
 

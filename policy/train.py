@@ -153,6 +153,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--checkpoint-every", type=int, default=500)
     ap.add_argument("--encoder", default=TrainConfig.encoder, choices=("landscape-v1", "coarse-relative-v2"),
                     help="observation/action encoding (policy.relative; v1 = full-grid maps)")
+    ap.add_argument("--credit", default=TrainConfig.credit, choices=("team", "own"),
+                    help="reward buffer B_i: every team reward (paper) or only the drops this scout ordered")
     ap.add_argument("--lr", type=float, default=TrainConfig.lr)
     ap.add_argument("--target-update-interval", type=int, default=TrainConfig.target_update_interval)
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -165,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         sc = load_scenario(args.scenario, **parse_overrides(args.set))
         cfg = TrainConfig(episodes=args.episodes, seed=args.seed, updates_per_episode=args.updates_per_episode,
-                          eval_every=args.eval_every, encoder=args.encoder, lr=args.lr,
+                          eval_every=args.eval_every, encoder=args.encoder, lr=args.lr, credit=args.credit,
                           target_update_interval=args.target_update_interval)
         summary = train(sc, cfg, args.out, quiet=args.quiet, checkpoint_every=args.checkpoint_every)
     except (ScenarioError, PolicyError, ValueError, OSError) as exc:

@@ -386,12 +386,17 @@ class FireWorld:
     def all_out(self) -> bool:
         return self.n_alive == 0
 
-    def positions(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(ids, xy)`` of the live spots at the current time."""
-        alive = [sp for sp in self._spots.values() if sp.alive]
-        ids = np.array([sp.id for sp in alive], dtype=int)
-        xy = np.array([sp.position(self.t_s) for sp in alive]).reshape(-1, 2)
-        return ids, xy
+    def positions(self, exclude=()) -> tuple[np.ndarray, np.ndarray]:
+        """``(ids, xy)`` of the live spots at the current time, leaving out the ids in ``exclude``."""
+        t = self.t_s
+        ids, xy = [], []
+        for sp in self._spots.values():
+            if sp.alive and sp.id not in exclude:
+                dt = min(t, sp.t_stop) - sp.born_t  # SpotState.position, on Python floats (hot in the policy env)
+                q0, v = sp.q0, sp.v
+                ids.append(sp.id)
+                xy.append((float(q0[0]) + float(v[0]) * dt, float(q0[1]) + float(v[1]) * dt))
+        return np.array(ids, dtype=int), np.array(xy, dtype=float).reshape(-1, 2)
 
     def intensities(self) -> np.ndarray:
         return np.array([sp.intensity(self.t_s) for sp in self._spots.values() if sp.alive])
