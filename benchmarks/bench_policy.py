@@ -89,9 +89,10 @@ def _factored_vs_dense(sc, reps: int) -> tuple[float, float, float, int]:
         dense = med(lambda: dense_forward(net, x, w1))
         fact_t = med(lambda: net.q_all(*args))
         same = torch.allclose(dense_forward(net, x), net.q_all(*args), atol=1e-5)
-    fact_np = med(lambda: pol._q.q_all(f.obs_index, f.obs_value, f.g, f.cells, f.f))
+    fact_np = med(lambda: pol._q.q_all_numpy(f.obs_index, f.obs_value, f.g, f.cells, f.f))
+    fact_jit = med(lambda: pol._q.q_all(f.obs_index, f.obs_value, f.g, f.cells, f.f))
     assert same, "factored and dense Q differ"
-    return dense, fact_t, fact_np, len(f.cells), x.shape[1], net.encoder
+    return dense, fact_t, fact_np, fact_jit, len(f.cells), x.shape[1], net.encoder
 
 
 def run(quick: bool = False) -> str:
@@ -102,7 +103,7 @@ def run(quick: bool = False) -> str:
     n_pred, n_train, reps = (3, 8, 5) if quick else (20, 60, 30)
     per_ep, q_only, walls, dec = _prediction(sc, n_pred)
     train_s = _training(sc, n_train)
-    dense, fact_t, fact_np, n_cand, width, encoder = _factored_vs_dense(sc, reps)
+    dense, fact_t, fact_np, fact_jit, n_cand, width, encoder = _factored_vs_dense(sc, reps)
     p_med, q_med, w_med = statistics.median(per_ep), statistics.median(q_only), statistics.median(walls)
     lines = [
         "## policy",
@@ -127,6 +128,11 @@ def run(quick: bool = False) -> str:
         f"| dense forward, torch ({width}-wide input per candidate, encoder {encoder}, W assembled once) "
         f"| {1e3 * dense:.3f} | 1.0x |",
         f"| factored, torch (`FactoredQNet.q_all`) | {1e3 * fact_t:.3f} | {dense / fact_t:.1f}x |",
-        f"| factored, numpy (`NumpyQ.q_all`, used for acting) | {1e3 * fact_np:.3f} | {dense / fact_np:.1f}x |",
+        f"| factored, numpy (`NumpyQ.q_all_numpy`) | {1e3 * fact_np:.3f} | {dense / fact_np:.1f}x |",
+        f"| factored, compiled loops (`NumpyQ.q_all`, numba; used for acting) | {1e3 * fact_jit:.3f} "
+        f"| {dense / fact_jit:.1f}x |",
+        "",
+        "Prediction encodes with the compiled `policy.relative.FastEncoderV2` (bit-equal to the readable "
+        "per-part encoders, tested); the readable path costs about 140 us per decision, the compiled one about 15 us.",
     ]
     return "\n".join(lines)

@@ -150,6 +150,7 @@ class FirefightCore:
         self.found_t: dict[int, float] = {}
         self.reward_log: list[tuple[float, float]] = []
         self.reward_scout: list[int] = []  # per reward_log entry: the scout whose exploit made the drop
+        self.reward_finder: list[int] = []  # per reward_log entry: the scout that first found the spot (-1: none)
         self._drop_scout = -1
         self.n_decisions = 0
         self.n_drops = 0
@@ -231,6 +232,8 @@ class FirefightCore:
                     if r > 0.0:
                         self.reward_log.append((ev.t_s, r))
                         self.reward_scout.append(self._drop_scout)
+                        tr = self.tracks.get(self._by_spot.get(ev.spot_id, -1))
+                        self.reward_finder.append(tr.found_by if tr is not None else -1)
                 else:
                     self.value.pop(ev.spot_id, None)
                 if ev.spot_id in self.initial_ids and ev.spot_id not in self.found_t:

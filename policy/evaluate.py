@@ -213,7 +213,7 @@ def _stats_section(res: dict, reference: str) -> list[str]:
 
 # ---------------------------------------------------------------------------------------- sweeps
 def run_sweep(base_scenario, name: str, trials: int, seed: int, episodes: int, out_dir: Path, quiet: bool,
-              work_dir: Path | None = None) -> dict:
+              work_dir: Path | None = None, credit: str | None = None) -> dict:
     """Train a fresh MA-SARTSA per configuration, then evaluate it; times per episode (Fig. 9, Tab. II/III)."""
     from .sartsa import TrainConfig
     from .train import train
@@ -224,7 +224,7 @@ def run_sweep(base_scenario, name: str, trials: int, seed: int, episodes: int, o
     for label, ov in SWEEPS[name]:
         sc = base_scenario.replace(**ov)
         run_dir = (work_dir or out_dir) / f"sweep_{name}" / label.replace(" ", "_").replace(",", "")
-        cfg = TrainConfig(episodes=episodes, seed=seed, eval_every=0)
+        cfg = TrainConfig(episodes=episodes, seed=seed, eval_every=0, **({"credit": credit} if credit else {}))
         if not quiet:
             print(f"[{name}] {label}: training {episodes} episodes", flush=True)
         summary = train(sc, cfg, run_dir, quiet=quiet, checkpoint_every=max(episodes, 1))
@@ -236,7 +236,7 @@ def run_sweep(base_scenario, name: str, trials: int, seed: int, episodes: int, o
                      "train_s_per_episode": summary["train_s_per_episode"],
                      "prediction_s_per_episode": sp["prediction_s_per_episode"],
                      "t_extinguish_mean_s": sp["mean"]["t_extinguish_all_s"]})
-    return {"sweep": name, "trials": trials, "episodes": episodes, "seed": seed, "rows": rows}
+    return {"sweep": name, "trials": trials, "episodes": episodes, "seed": seed, "credit": cfg.credit, "rows": rows}
 
 
 def write_sweep_report(sw: dict, out_dir: Path, command: str) -> Path:
@@ -272,6 +272,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", type=Path, default=None, help="write means, stds and per-trial values here")
     ap.add_argument("--sweep", choices=sorted(SWEEPS), default=None)
     ap.add_argument("--sweep-episodes", type=int, default=300, help="training episodes per sweep configuration")
+    ap.add_argument("--sweep-credit", choices=("team", "own", "split"), default=None,
+                    help="reward credit of the sweep's training runs (default: TrainConfig's)")
     ap.add_argument("--work-dir", type=Path, default=Path("logs/policy_sweeps"),
                     help="where sweep training runs (checkpoints, metrics) go")
     ap.add_argument("--quiet", action="store_true")
@@ -284,7 +286,7 @@ def main(argv: list[str] | None = None) -> int:
         sc = load_scenario(args.scenario)
         if args.sweep:
             sw = run_sweep(sc, args.sweep, args.trials, args.seed, args.sweep_episodes, args.report, args.quiet,
-                           args.work_dir)
+                           args.work_dir, args.sweep_credit)
             path = write_sweep_report(sw, args.report, cmd)
             data = sw
         else:

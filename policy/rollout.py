@@ -39,15 +39,27 @@ def run_learning_episode(core: FirefightCore, seed: int, learner, eps: float, rn
     pending: list = [None] * core.n_scouts  # [features, action, t_i, B]
     n_log = 0
 
-    own = getattr(learner.cfg, "credit", "team") == "own"
+    mode = getattr(learner.cfg, "credit", "team")
+
+    def share(k: int, j: int) -> float:
+        """Scout j's share of reward k: all of it (team), its drops' (own), half per drop / find (split)."""
+        if mode == "team":
+            return 1.0
+        if mode == "own":
+            return float(core.reward_scout[k] == j)
+        finder = core.reward_finder[k]  # -1: a spot nobody had seen, put out by a drop aimed at a neighbour
+        own = float(core.reward_scout[k] == j)
+        return 0.5 * own + 0.5 * (finder == j) if finder >= 0 else own
 
     def credit():
         nonlocal n_log
         for k in range(n_log, len(core.reward_log)):
             t_k, r = core.reward_log[k]
             for j, p in enumerate(pending):
-                if p is not None and t_k > p[2] and (not own or core.reward_scout[k] == j):
-                    p[3] += gamma ** (t_k - p[2]) * r * REWARD_SCALE
+                if p is not None and t_k > p[2]:
+                    w = share(k, j)
+                    if w:
+                        p[3] += w * gamma ** (t_k - p[2]) * r * REWARD_SCALE
         n_log = len(core.reward_log)
 
     while not core.done:

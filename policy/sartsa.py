@@ -54,7 +54,7 @@ __all__ = ["TrainConfig", "Features", "featurize", "featurize_reference", "featu
            "REWARD_SCALE", "ENCODER_V1", "ENCODER_V2"]
 
 REWARD_SCALE = 0.01
-CREDITS = ("team", "own")
+CREDITS = ("team", "own", "split")
 
 
 @dataclass(frozen=True)
@@ -76,7 +76,9 @@ class TrainConfig:
     eval_every: int = 0  # 0: no greedy evaluation episodes during training
     encoder: str = ENCODER_V2  # "landscape-v1" = full-grid maps (the 2000-episode run), see policy.relative
     coarse_target_cells: int = 20  # v2: the coarse grid has about this many cells per side
-    credit: str = "team"  # "team": B_i gets every team reward (paper); "own": only rewards of drops scout i ordered
+    # "team": B_i gets every team reward (paper); "own": only rewards of drops scout i ordered; "split": half of
+    # each reward to the scout that ordered the drop, half to the scout that found the fire
+    credit: str = "team"
 
     def __post_init__(self):
         if self.encoder not in ENCODERS:

@@ -153,7 +153,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--checkpoint-every", type=int, default=500)
     ap.add_argument("--encoder", default=TrainConfig.encoder, choices=("landscape-v1", "coarse-relative-v2"),
                     help="observation/action encoding (policy.relative; v1 = full-grid maps)")
-    ap.add_argument("--credit", default=TrainConfig.credit, choices=("team", "own"),
+    ap.add_argument("--credit", default=TrainConfig.credit, choices=("team", "own", "split"),
                     help="reward buffer B_i: every team reward (paper) or only the drops this scout ordered")
     ap.add_argument("--lr", type=float, default=TrainConfig.lr)
     ap.add_argument("--target-update-interval", type=int, default=TrainConfig.target_update_interval)

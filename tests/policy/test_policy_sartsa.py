@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+import pytest
 import torch
 
 from policy.api import load_policy
@@ -14,45 +15,81 @@ from sitl.scenario import load_scenario
 
 
 class _Spy(FirefightCore):
-    """Records every decision (agent, time) so the test can rebuild each scout's timeline."""
+    """Records every decision (agent, time), every drop (time, ordering scout) and who first saw each spot."""
 
     def step(self, action):
         self.decisions.append((self.current, self.t))
         super().step(action)
 
     def reset(self, seed):
-        self.decisions = []
+        self.decisions, self.drops, self.first_seen = [], [], {}
         super().reset(seed)
 
+    def _observe(self, spot_id, t, who, pos_std, vel_std):
+        self.first_seen.setdefault(spot_id, who)
+        super()._observe(spot_id, t, who, pos_std, vel_std)
 
-def test_reward_buffers_and_time_gaps_match_a_brute_force_timeline():
+    def _do_drop(self, k, tid, pe, pn, heading, scout):
+        self.drops.append((self.t, scout))
+        super()._do_drop(k, tid, pe, pn, heading, scout)
+
+
+def _brute_shares(core: _Spy, credit: str) -> list[dict[int, float]]:
+    """Each team reward's share per scout, rebuilt from the world's own event list and the spy's records."""
+    kills = [ev for ev in core.world.events if ev.kind == "out" and ev.detail == "retardant"]
+    kills = [ev for ev in kills if any(math.isclose(ev.t_s, t, abs_tol=1e-9) for t, _ in core.reward_log)]
+    assert len(kills) == len(core.reward_log)
+    out = []
+    for ev, (t_k, _r) in zip(kills, core.reward_log):
+        assert math.isclose(ev.t_s, t_k, abs_tol=1e-9)
+        dropper = [s for t, s in core.drops if math.isclose(t, t_k, abs_tol=1e-9)]
+        assert len(set(dropper)) == 1  # kills happen inside one drop
+        finder = core.first_seen.get(ev.spot_id, -1)
+        w = {}
+        for j in range(core.n_scouts):
+            if credit == "team":
+                w[j] = 1.0
+            elif credit == "own":
+                w[j] = float(j == dropper[0])
+            elif finder < 0:  # nobody had seen it: the drop's scout takes all
+                w[j] = float(j == dropper[0])
+            else:
+                w[j] = 0.5 * (j == dropper[0]) + 0.5 * (j == finder)
+        out.append(w)
+    return out
+
+
+@pytest.mark.parametrize("credit", ["team", "own", "split"])
+def test_reward_buffers_and_time_gaps_match_a_brute_force_timeline(credit):
     sc = load_scenario("paper")
     core = _Spy(sc)
-    learner = Learner(sc.map.width_cells * sc.map.height_cells, core.gamma, TrainConfig())
+    learner = Learner(sc.map.width_cells * sc.map.height_cells, core.gamma, TrainConfig(credit=credit))
     stored = []
     run_learning_episode(core, 77, learner, 0.7, np.random.default_rng(0), stored.append)
     log, g = core.reward_log, core.gamma
     assert len(log) > 5
+    shares = _brute_shares(core, credit)
+    if credit != "team":  # the shares of one reward add up to the whole reward
+        assert all(math.isclose(sum(w.values()), 1.0) for w in shares)
     want = []
     for i in range(core.n_scouts):
         ts = [t for a, t in core.decisions if a == i] + [core.t]
         for k, (t_i, t_j) in enumerate(zip(ts, ts[1:])):
-            b = sum(g ** (tk - t_i) * r * REWARD_SCALE for tk, r in log if t_i < tk <= t_j)
+            b = sum(w[i] * g ** (tk - t_i) * r * REWARD_SCALE for (tk, r), w in zip(log, shares) if t_i < tk <= t_j)
             want.append((round(t_i, 6), b, t_j - t_i, k == len(ts) - 2))
-    got = []
-    open_t = {}
-    for a, t in core.decisions:
-        open_t.setdefault(a, []).append(t)
-    # stored items are in completion order; match them by (start time) instead
     starts = sorted((round(t, 6), a) for a, t in core.decisions)
     assert len(stored) == len(starts) == len(want)
     by_start = {w[0]: w for w in want}
-    for item in stored:
+    got = []
+    for item in stored:  # stored items are in completion order; match them by gap, buffer and end flag
         dt, b, done = item[3], item[2], item[6]
         matches = [w for w in want if math.isclose(w[2], dt, abs_tol=1e-9) and math.isclose(w[1], b, abs_tol=1e-12)
                    and w[3] == done]
         got.append(bool(matches))
     assert all(got) and len(by_start) > 10
+    if credit == "own":  # not the team's buffers: some transition must differ from the team credit's
+        assert any(w[1] == 0.0 for w in want) and sum(w[1] for w in want) < sum(
+            sum(g ** (tk - w[0]) * r * REWARD_SCALE for tk, r in log if w[0] < tk <= w[0] + w[2]) for w in want)
 
 
 def test_loss_is_finite_and_falls_on_a_fixed_batch():
