@@ -272,7 +272,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", type=Path, default=None, help="write means, stds and per-trial values here")
     ap.add_argument("--sweep", choices=sorted(SWEEPS), default=None)
     ap.add_argument("--sweep-episodes", type=int, default=300, help="training episodes per sweep configuration")
-    ap.add_argument("--sweep-credit", choices=("team", "own", "split"), default=None,
+    ap.add_argument("--sweep-credit", choices=("team", "own", "split", "finder"), default=None,
                     help="reward credit of the sweep's training runs (default: TrainConfig's)")
     ap.add_argument("--work-dir", type=Path, default=Path("logs/policy_sweeps"),
                     help="where sweep training runs (checkpoints, metrics) go")

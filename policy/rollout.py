@@ -42,14 +42,16 @@ def run_learning_episode(core: FirefightCore, seed: int, learner, eps: float, rn
     mode = getattr(learner.cfg, "credit", "team")
 
     def share(k: int, j: int) -> float:
-        """Scout j's share of reward k: all of it (team), its drops' (own), half per drop / find (split)."""
+        """Scout j's share of reward k: all (team), its drops' (own), its finds' (finder), half each (split)."""
         if mode == "team":
             return 1.0
         if mode == "own":
             return float(core.reward_scout[k] == j)
         finder = core.reward_finder[k]  # -1: a spot nobody had seen, put out by a drop aimed at a neighbour
         own = float(core.reward_scout[k] == j)
-        return 0.5 * own + 0.5 * (finder == j) if finder >= 0 else own
+        if finder < 0:
+            return own
+        return float(finder == j) if mode == "finder" else 0.5 * own + 0.5 * (finder == j)
 
     def credit():
         nonlocal n_log

@@ -54,7 +54,7 @@ __all__ = ["TrainConfig", "Features", "featurize", "featurize_reference", "featu
            "REWARD_SCALE", "ENCODER_V1", "ENCODER_V2"]
 
 REWARD_SCALE = 0.01
-CREDITS = ("team", "own", "split")
+CREDITS = ("team", "own", "split", "finder")
 
 
 @dataclass(frozen=True)
@@ -62,6 +62,7 @@ class TrainConfig:
     episodes: int = 6000
     seed: int = 0
     lr: float = 1e-3
+    lr_end: float | None = None  # None: constant lr (paper); else linear decay from lr to lr_end over the run
     gamma_unit: float = 0.999  # per paper time unit; gamma_per_s comes from the scenario
     batch_size: int = 64
     updates_per_episode: int = 24
@@ -77,7 +78,8 @@ class TrainConfig:
     encoder: str = ENCODER_V2  # "landscape-v1" = full-grid maps (the 2000-episode run), see policy.relative
     coarse_target_cells: int = 20  # v2: the coarse grid has about this many cells per side
     # "team": B_i gets every team reward (paper); "own": only rewards of drops scout i ordered; "split": half of
-    # each reward to the scout that ordered the drop, half to the scout that found the fire
+    # each reward to the scout that ordered the drop, half to the scout that found the fire; "finder": all of it to
+    # the finder (a spot nobody had seen goes to the drop's scout in split and finder)
     credit: str = "team"
 
     def __post_init__(self):
@@ -85,6 +87,12 @@ class TrainConfig:
             raise ValueError(f"encoder must be one of {ENCODERS}, got {self.encoder!r}")
         if self.credit not in CREDITS:
             raise ValueError(f"credit must be one of {CREDITS}, got {self.credit!r}")
+
+    def learning_rate(self, episode: int) -> float:
+        if self.lr_end is None:
+            return self.lr
+        f = min(episode / max(self.episodes - 1, 1), 1.0)
+        return self.lr + f * (self.lr_end - self.lr)
 
     def epsilon(self, episode: int) -> float:
         n = max(self.episodes * self.eps_decay_fraction, 1.0)
@@ -226,6 +234,11 @@ class Learner:
         with torch.no_grad():
             y = b_i + disc * self.target(*x_j)
         return torch.mean((self.net(*x_i) - y) ** 2)
+
+    def set_learning_rate(self, lr: float) -> None:
+        for opt in (self.opt_sparse, self.opt_dense):
+            for group in opt.param_groups:
+                group["lr"] = lr
 
     def update(self, batch: list) -> float:
         loss = self.loss_on(batch)

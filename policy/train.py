@@ -69,6 +69,7 @@ def train(scenario, cfg: TrainConfig, out: Path, env_cfg: EnvConfig | None = Non
             for ep in range(cfg.episodes):
                 t0 = time.perf_counter()
                 eps = cfg.epsilon(ep)
+                learner.set_learning_rate(cfg.learning_rate(ep))
                 m = run_learning_episode(core, TRAIN_SEED_BASE + 100_000 * cfg.seed + ep, learner, eps, rng,
                                          replay.add)
                 t_act += time.perf_counter() - t0
@@ -153,9 +154,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--checkpoint-every", type=int, default=500)
     ap.add_argument("--encoder", default=TrainConfig.encoder, choices=("landscape-v1", "coarse-relative-v2"),
                     help="observation/action encoding (policy.relative; v1 = full-grid maps)")
-    ap.add_argument("--credit", default=TrainConfig.credit, choices=("team", "own", "split"),
+    ap.add_argument("--credit", default=TrainConfig.credit, choices=("team", "own", "split", "finder"),
                     help="reward buffer B_i: every team reward (paper) or only the drops this scout ordered")
     ap.add_argument("--lr", type=float, default=TrainConfig.lr)
+    ap.add_argument("--lr-end", type=float, default=TrainConfig.lr_end,
+                    help="decay the learning rate linearly to this value over the run (default: constant)")
     ap.add_argument("--target-update-interval", type=int, default=TrainConfig.target_update_interval)
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     ap.add_argument("--set", action="append", default=[], metavar="TABLE.FIELD=VALUE",
@@ -167,8 +170,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         sc = load_scenario(args.scenario, **parse_overrides(args.set))
         cfg = TrainConfig(episodes=args.episodes, seed=args.seed, updates_per_episode=args.updates_per_episode,
-                          eval_every=args.eval_every, encoder=args.encoder, lr=args.lr, credit=args.credit,
-                          target_update_interval=args.target_update_interval)
+                          eval_every=args.eval_every, encoder=args.encoder, lr=args.lr, lr_end=args.lr_end,
+                          credit=args.credit, target_update_interval=args.target_update_interval)
         summary = train(sc, cfg, args.out, quiet=args.quiet, checkpoint_every=args.checkpoint_every)
     except (ScenarioError, PolicyError, ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)

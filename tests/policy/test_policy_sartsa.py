@@ -53,13 +53,15 @@ def _brute_shares(core: _Spy, credit: str) -> list[dict[int, float]]:
                 w[j] = float(j == dropper[0])
             elif finder < 0:  # nobody had seen it: the drop's scout takes all
                 w[j] = float(j == dropper[0])
+            elif credit == "finder":
+                w[j] = float(j == finder)
             else:
                 w[j] = 0.5 * (j == dropper[0]) + 0.5 * (j == finder)
         out.append(w)
     return out
 
 
-@pytest.mark.parametrize("credit", ["team", "own", "split"])
+@pytest.mark.parametrize("credit", ["team", "own", "split", "finder"])
 def test_reward_buffers_and_time_gaps_match_a_brute_force_timeline(credit):
     sc = load_scenario("paper")
     core = _Spy(sc)
