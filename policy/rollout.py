@@ -35,7 +35,7 @@ def run_learning_episode(core: FirefightCore, seed: int, learner, eps: float, rn
                          store=None) -> EpisodeMetrics:
     """One epsilon-greedy episode; every completed per-scout transition goes to ``store(item)``."""
     core.reset(seed)
-    gamma = core.gamma
+    gamma = learner.gamma  # the learning discount (the scenario's unless TrainConfig.train_gamma_per_s)
     pending: list = [None] * core.n_scouts  # [features, action, t_i, B]
     n_log = 0
 

@@ -64,6 +64,8 @@ class TrainConfig:
     lr: float = 1e-3
     lr_end: float | None = None  # None: constant lr (paper); else linear decay from lr to lr_end over the run
     gamma_unit: float = 0.999  # per paper time unit; gamma_per_s comes from the scenario
+    # None: learn with the scenario's gamma_per_s (the evaluation's); else a shorter learning horizon (per second)
+    train_gamma_per_s: float | None = None
     batch_size: int = 64
     updates_per_episode: int = 24
     replay_capacity: int = 40_000

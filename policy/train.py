@@ -51,7 +51,7 @@ def train(scenario, cfg: TrainConfig, out: Path, env_cfg: EnvConfig | None = Non
     torch.set_num_threads(1)  # tiny batches: a second thread only adds synchronisation on a shared CPU
     env_cfg = env_cfg or EnvConfig()
     core = FirefightCore(scenario, env_cfg)
-    learner = Learner(MapSpec.from_scenario(scenario), core.gamma, cfg)
+    learner = Learner(MapSpec.from_scenario(scenario), cfg.train_gamma_per_s or core.gamma, cfg)
     replay = ReplayBuffer(cfg.replay_capacity, cfg.seed)
     rng = np.random.default_rng([cfg.seed, 11])
     meta = {"train_config": dataclasses.asdict(cfg), "env_config": dataclasses.asdict(env_cfg),
@@ -156,6 +156,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="observation/action encoding (policy.relative; v1 = full-grid maps)")
     ap.add_argument("--credit", default=TrainConfig.credit, choices=("team", "own", "split", "finder"),
                     help="reward buffer B_i: every team reward (paper) or only the drops this scout ordered")
+    ap.add_argument("--train-gamma", type=float, default=TrainConfig.train_gamma_per_s,
+                    help="discount per second used for learning (default: the scenario's mission.gamma_per_s)")
     ap.add_argument("--lr", type=float, default=TrainConfig.lr)
     ap.add_argument("--lr-end", type=float, default=TrainConfig.lr_end,
                     help="decay the learning rate linearly to this value over the run (default: constant)")
@@ -171,7 +173,8 @@ def main(argv: list[str] | None = None) -> int:
         sc = load_scenario(args.scenario, **parse_overrides(args.set))
         cfg = TrainConfig(episodes=args.episodes, seed=args.seed, updates_per_episode=args.updates_per_episode,
                           eval_every=args.eval_every, encoder=args.encoder, lr=args.lr, lr_end=args.lr_end,
-                          credit=args.credit, target_update_interval=args.target_update_interval)
+                          credit=args.credit, target_update_interval=args.target_update_interval,
+                          train_gamma_per_s=args.train_gamma)
         summary = train(sc, cfg, args.out, quiet=args.quiet, checkpoint_every=args.checkpoint_every)
     except (ScenarioError, PolicyError, ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -61,14 +61,17 @@ def _brute_shares(core: _Spy, credit: str) -> list[dict[int, float]]:
     return out
 
 
-@pytest.mark.parametrize("credit", ["team", "own", "split", "finder"])
-def test_reward_buffers_and_time_gaps_match_a_brute_force_timeline(credit):
+@pytest.mark.parametrize("credit,train_gamma", [("team", None), ("own", None), ("split", None), ("finder", None),
+                                                 ("team", 0.999)])
+def test_reward_buffers_and_time_gaps_match_a_brute_force_timeline(credit, train_gamma):
     sc = load_scenario("paper")
     core = _Spy(sc)
-    learner = Learner(sc.map.width_cells * sc.map.height_cells, core.gamma, TrainConfig(credit=credit))
+    g = train_gamma or core.gamma  # the learning discount (train.py passes the same to the Learner)
+    cfg = TrainConfig(credit=credit, train_gamma_per_s=train_gamma)
+    learner = Learner(sc.map.width_cells * sc.map.height_cells, g, cfg)
     stored = []
     run_learning_episode(core, 77, learner, 0.7, np.random.default_rng(0), stored.append)
-    log, g = core.reward_log, core.gamma
+    log = core.reward_log
     assert len(log) > 5
     shares = _brute_shares(core, credit)
     if credit != "team":  # the shares of one reward add up to the whole reward
