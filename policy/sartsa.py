@@ -79,10 +79,11 @@ class TrainConfig:
     eval_every: int = 0  # 0: no greedy evaluation episodes during training
     encoder: str = ENCODER_V2  # "landscape-v1" = full-grid maps (the 2000-episode run), see policy.relative
     coarse_target_cells: int = 20  # v2: the coarse grid has about this many cells per side
-    # "team": B_i gets every team reward (paper); "own": only rewards of drops scout i ordered; "split": half of
-    # each reward to the scout that ordered the drop, half to the scout that found the fire; "finder": all of it to
-    # the finder (a spot nobody had seen goes to the drop's scout in split and finder)
-    credit: str = "team"
+    # Whose rewards enter scout i's buffer B_i. "team": every team reward (the paper's Eq. 8); "own" (default since
+    # round 3, docs/POLICY.md "Credit assignment"): only the rewards of drops scout i ordered; "split": half of each
+    # reward to the scout that ordered the drop, half to the scout that found the fire; "finder": all of it to the
+    # finder (a spot nobody had seen goes to the drop's scout in split and finder). Evaluation is always the team's.
+    credit: str = "own"
 
     def __post_init__(self):
         if self.encoder not in ENCODERS:
