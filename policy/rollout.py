@@ -80,7 +80,13 @@ def run_learning_episode(core: FirefightCore, seed: int, learner, eps: float, rn
         core.step(a)
     credit()
     if store is not None:
-        for p in pending:
-            if p is not None:
+        for j, p in enumerate(pending):
+            if p is None:
+                continue
+            if core.terminated:  # every fire out: nothing left to earn, no bootstrap
                 store((p[0], p[1], p[3], core.t - p[2], p[0], p[1], True))
+            else:  # cut at the time limit: the episode did not end, bootstrap from the state at the cut
+                f_end = learner.featurize(core.observation_input(agent=j), core.team)
+                a_end = int(np.argmax(learner.q_all(f_end)))
+                store((p[0], p[1], p[3], core.t - p[2], f_end, a_end, False))
     return core.metrics()

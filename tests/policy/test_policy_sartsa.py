@@ -126,3 +126,27 @@ def test_training_smoke_writes_a_loadable_checkpoint(tmp_path):
     assert q.shape == (1 + len(inp.fires),) and np.all(np.isfinite(q))
     assert pol.act(inp, np.random.default_rng(0)) == int(np.argmax(q))
     torch.set_num_threads(2)
+
+
+def test_time_limit_cut_bootstraps_and_a_real_end_does_not():
+    """Truncation is not termination (the fires still burn): the last transitions bootstrap from the cut state."""
+    sc = load_scenario("paper", **{"mission.max_sim_time_s": 400.0})
+    core = FirefightCore(sc)
+    learner = Learner(sc.map.width_cells * sc.map.height_cells, core.gamma, TrainConfig())
+    stored = []
+    run_learning_episode(core, 5, learner, 0.5, np.random.default_rng(0), stored.append)
+    assert core.truncated and not core.terminated
+    last = stored[-core.n_scouts:]
+    assert not any(item[6] for item in last)  # no transition is marked final
+    for item in last:  # each ends exactly at the cut and carries the cut-time observation
+        assert item[4] is not item[0] and 0 <= item[5] < len(item[4].cells)
+    assert max(item[3] for item in last) <= 400.0
+    small = load_scenario("test")
+    core2 = FirefightCore(small)
+    learner2 = Learner(small.map.width_cells * small.map.height_cells, core2.gamma, TrainConfig())
+    for seed in range(30):  # the first episode that ends with every fire out
+        stored2 = []
+        run_learning_episode(core2, seed, learner2, 0.5, np.random.default_rng(0), stored2.append)
+        if core2.terminated:
+            break
+    assert core2.terminated and stored2[-1][6]
