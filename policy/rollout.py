@@ -32,7 +32,7 @@ def run_policy_episode(core: FirefightCore, seed: int, policy,
 
 
 def run_learning_episode(core: FirefightCore, seed: int, learner, eps: float, rng: np.random.Generator,
-                         store=None) -> EpisodeMetrics:
+                         store=None, guide=None, guide_p: float = 0.0) -> EpisodeMetrics:
     """One epsilon-greedy episode; every completed per-scout transition goes to ``store(item)``."""
     core.reset(seed)
     gamma = learner.gamma  # the learning discount (the scenario's unless TrainConfig.train_gamma_per_s)
@@ -67,9 +67,12 @@ def run_learning_episode(core: FirefightCore, seed: int, learner, eps: float, rn
     while not core.done:
         i = core.current
         credit()
-        feats: Features = learner.featurize(core.observation_input(), core.team)
+        inp = core.observation_input()
+        feats: Features = learner.featurize(inp, core.team)
         n_opt = len(feats.cells)
-        if rng.random() < eps:
+        if guide is not None and rng.random() < guide_p:
+            a = int(guide.act(inp, rng))
+        elif rng.random() < eps:
             a = int(rng.integers(0, n_opt))
         else:
             a = int(np.argmax(learner.q_all(feats)))

@@ -66,6 +66,10 @@ class TrainConfig:
     gamma_unit: float = 0.999  # per paper time unit; gamma_per_s comes from the scenario
     # None: learn with the scenario's gamma_per_s (the evaluation's); else a shorter learning horizon (per second)
     train_gamma_per_s: float | None = None
+    # Guided behaviour (off by default): with probability guide_probability(ep) the behaviour action is the guide
+    # heuristic's ("myopic" or "coop") instead of the epsilon-greedy one; SARSA bootstraps on the action taken
+    guide: str = ""
+    guide_start: float = 0.5
     batch_size: int = 64
     updates_per_episode: int = 24
     replay_capacity: int = 40_000
@@ -90,6 +94,13 @@ class TrainConfig:
             raise ValueError(f"encoder must be one of {ENCODERS}, got {self.encoder!r}")
         if self.credit not in CREDITS:
             raise ValueError(f"credit must be one of {CREDITS}, got {self.credit!r}")
+
+    def guide_probability(self, episode: int) -> float:
+        """Share of behaviour decisions taken by the guide heuristic (decays with epsilon)."""
+        if not self.guide:
+            return 0.0
+        n = max(self.episodes * self.eps_decay_fraction, 1.0)
+        return self.guide_start * max(1.0 - episode / n, 0.0)
 
     def learning_rate(self, episode: int) -> float:
         if self.lr_end is None:

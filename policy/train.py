@@ -54,6 +54,13 @@ def train(scenario, cfg: TrainConfig, out: Path, env_cfg: EnvConfig | None = Non
     learner = Learner(MapSpec.from_scenario(scenario), cfg.train_gamma_per_s or core.gamma, cfg)
     replay = ReplayBuffer(cfg.replay_capacity, cfg.seed)
     rng = np.random.default_rng([cfg.seed, 11])
+    guide = None
+    if cfg.guide:
+        from .api import load_policy
+
+        if cfg.guide not in ("myopic", "coop"):
+            raise ValueError(f"guide must be myopic or coop, got {cfg.guide!r}")
+        guide = load_policy(cfg.guide, scenario)
     meta = {"train_config": dataclasses.asdict(cfg), "env_config": dataclasses.asdict(env_cfg),
             "scenario": scenario_to_dict(scenario), "scenario_name": scenario.name}
     (out / "config.json").write_text(json.dumps(meta, indent=2))
@@ -71,7 +78,7 @@ def train(scenario, cfg: TrainConfig, out: Path, env_cfg: EnvConfig | None = Non
                 eps = cfg.epsilon(ep)
                 learner.set_learning_rate(cfg.learning_rate(ep))
                 m = run_learning_episode(core, TRAIN_SEED_BASE + 100_000 * cfg.seed + ep, learner, eps, rng,
-                                         replay.add)
+                                         replay.add, guide, cfg.guide_probability(ep))
                 t_act += time.perf_counter() - t0
                 losses = []
                 if len(replay) >= cfg.warmup_transitions:
@@ -158,6 +165,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="reward buffer B_i: every team reward (paper) or only the drops this scout ordered")
     ap.add_argument("--train-gamma", type=float, default=TrainConfig.train_gamma_per_s,
                     help="discount per second used for learning (default: the scenario's mission.gamma_per_s)")
+    ap.add_argument("--guide", default="", choices=("", "myopic", "coop"),
+                    help="heuristic that takes a decaying share of the behaviour actions (default: none)")
+    ap.add_argument("--guide-start", type=float, default=TrainConfig.guide_start)
     ap.add_argument("--lr", type=float, default=TrainConfig.lr)
     ap.add_argument("--lr-end", type=float, default=TrainConfig.lr_end,
                     help="decay the learning rate linearly to this value over the run (default: constant)")
@@ -174,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
         cfg = TrainConfig(episodes=args.episodes, seed=args.seed, updates_per_episode=args.updates_per_episode,
                           eval_every=args.eval_every, encoder=args.encoder, lr=args.lr, lr_end=args.lr_end,
                           credit=args.credit, target_update_interval=args.target_update_interval,
-                          train_gamma_per_s=args.train_gamma)
+                          train_gamma_per_s=args.train_gamma, guide=args.guide, guide_start=args.guide_start)
         summary = train(sc, cfg, args.out, quiet=args.quiet, checkpoint_every=args.checkpoint_every)
     except (ScenarioError, PolicyError, ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -150,3 +150,18 @@ def test_time_limit_cut_bootstraps_and_a_real_end_does_not():
         if core2.terminated:
             break
     assert core2.terminated and stored2[-1][6]
+
+
+def test_guided_behaviour_with_share_one_flies_the_guide_itself():
+    from policy.rollout import run_policy_episode
+
+    sc = load_scenario("paper")
+    core = FirefightCore(sc)
+    guide = load_policy("coop", sc)
+    want, _ = run_policy_episode(core, 9, guide, np.random.default_rng(0))
+    learner = Learner(sc.map.width_cells * sc.map.height_cells, core.gamma, TrainConfig())
+    got = run_learning_episode(core, 9, learner, 1.0, np.random.default_rng(1), None, guide, 1.0)
+    assert got == want  # every behaviour action was the guide's, even with epsilon = 1
+    cfg = TrainConfig(episodes=100, guide="coop", guide_start=0.5)
+    assert cfg.guide_probability(0) == 0.5 and cfg.guide_probability(60) == 0.0
+    assert TrainConfig().guide_probability(0) == 0.0
