@@ -40,18 +40,21 @@ from .encoding import (
 )
 from .qnet import FactoredQNet, NumpyQ
 from .relative import (
+    COARSE_ENCODERS,
     ENCODER_V1,
     ENCODER_V2,
+    ENCODER_V3,
     ENCODERS,
     CoarseGrid,
     FastEncoderV2,
+    other_scout_travel,
     relative_action_rows,
     relative_observation,
 )
 
 __all__ = ["TrainConfig", "Features", "featurize", "featurize_reference", "featurize_for", "make_net", "ReplayBuffer",
            "Learner",
-           "REWARD_SCALE", "ENCODER_V1", "ENCODER_V2"]
+           "REWARD_SCALE", "ENCODER_V1", "ENCODER_V2", "ENCODER_V3"]
 
 REWARD_SCALE = 0.01
 CREDITS = ("team", "own", "split", "finder")
@@ -125,13 +128,17 @@ class Features:
     f: np.ndarray  # (l + 1, N_ACTION_FEATURES)
 
 
+def _n_features(encoder: str) -> int:
+    return N_ACTION_FEATURES + 1 if encoder == ENCODER_V3 else N_ACTION_FEATURES
+
+
 def featurize(inp: ObservationInput, team: TeamModel, encoder: str = ENCODER_V1, pool: int = 1) -> Features:
-    """The network input of one decision for ``encoder`` (v2 needs the coarse grid's ``pool``)."""
-    if encoder == ENCODER_V2:
-        key = (inp.map, pool, team)
+    """The network input of one decision for ``encoder`` (v2/v3 need the coarse grid's ``pool``)."""
+    if encoder in COARSE_ENCODERS:
+        key = (inp.map, pool, team, encoder)
         enc = _FAST.get(key)
         if enc is None:
-            enc = _FAST[key] = FastEncoderV2(CoarseGrid(inp.map, pool), team)
+            enc = _FAST[key] = FastEncoderV2(CoarseGrid(inp.map, pool), team, _n_features(encoder))
         return Features(*enc(inp))
     return featurize_reference(inp, team, encoder, pool)
 
@@ -143,19 +150,22 @@ def featurize_reference(inp: ObservationInput, team: TeamModel, encoder: str = E
     """Same as :func:`featurize`, built from the readable per-part encoders (the tests' reference)."""
     fa = fire_arrays(inp)
     g, f = global_features(inp, team, fa), action_features(inp, team, fa)
-    if encoder == ENCODER_V2:
+    if encoder in COARSE_ENCODERS:
         grid = CoarseGrid(inp.map, pool)
         idx, val = relative_observation(inp, grid, fa)
+        if encoder == ENCODER_V3:
+            extra = np.concatenate([[0.0], other_scout_travel(inp, team, fa)]).astype(np.float32)
+            f = np.concatenate([f, extra[:, None]], axis=1)
         return Features(idx, val, g, relative_action_rows(inp, grid, fa), f)
     so = encode_observation(inp, fa)
     return Features(so.index, so.value, g, action_cells(inp, fa), f)
 
 
 def featurize_for(net: FactoredQNet, inp: ObservationInput, team: TeamModel) -> Features:
-    if net.encoder == ENCODER_V2:
+    if net.encoder in COARSE_ENCODERS:
         enc = getattr(net, "_fast_encoder", None)
         if enc is None or enc.team is not team or enc.grid.map != inp.map:
-            enc = FastEncoderV2(CoarseGrid(inp.map, net.pool_cells), team)
+            enc = FastEncoderV2(CoarseGrid(inp.map, net.pool_cells), team, net.n_action_features)
             object.__setattr__(net, "_fast_encoder", enc)  # a plain attribute, not a sub-module or buffer
         return Features(*enc(inp))
     return featurize(inp, team, net.encoder, net.pool_cells)
@@ -173,8 +183,9 @@ def make_net(map_spec: MapSpec | int, cfg: TrainConfig) -> FactoredQNet:
     if cfg.encoder == ENCODER_V1:
         return FactoredQNet(m.n_cells, K_MAPS, N_GLOBAL, N_ACTION_FEATURES, cfg.hidden1, cfg.hidden2)
     grid = CoarseGrid.for_map(m, cfg.coarse_target_cells)
-    return FactoredQNet(m.n_cells, K_MAPS, N_GLOBAL, N_ACTION_FEATURES, cfg.hidden1, cfg.hidden2, encoder=ENCODER_V2,
-                        n_obs_inputs=grid.n_obs, n_action_rows=grid.n_act, action_slots=2, pool_cells=grid.pool)
+    return FactoredQNet(m.n_cells, K_MAPS, N_GLOBAL, _n_features(cfg.encoder), cfg.hidden1, cfg.hidden2,
+                        encoder=cfg.encoder, n_obs_inputs=grid.n_obs, n_action_rows=grid.n_act, action_slots=2,
+                        pool_cells=grid.pool)
 
 
 class ReplayBuffer:

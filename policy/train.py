@@ -159,7 +159,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--updates-per-episode", type=int, default=TrainConfig.updates_per_episode)
     ap.add_argument("--eval-every", type=int, default=250, help="greedy evaluation every N episodes (0: never)")
     ap.add_argument("--checkpoint-every", type=int, default=500)
-    ap.add_argument("--encoder", default=TrainConfig.encoder, choices=("landscape-v1", "coarse-relative-v2"),
+    ap.add_argument("--encoder", default=TrainConfig.encoder,
+                    choices=("landscape-v1", "coarse-relative-v2", "coarse-relative-v3"),
                     help="observation/action encoding (policy.relative; v1 = full-grid maps)")
     ap.add_argument("--credit", default=TrainConfig.credit, choices=("team", "own", "split", "finder"),
                     help="reward buffer B_i: every team reward (paper) or only the drops this scout ordered")
