@@ -22,14 +22,14 @@ PAPER_PRED_S, PAPER_TRAIN_S = 0.187, 1.7816
 def _prediction(sc, n: int) -> tuple[list[float], list[float], list[float], int]:
     from policy.api import load_policy
     from policy.core import FirefightCore
-    from policy.sartsa import featurize_for
+    from policy.sartsa import featurize_for, featurize_reference
 
     pol = load_policy("sartsa", sc)
     core = FirefightCore(sc)
-    per_ep, q_only, walls, decisions = [], [], [], 0
+    per_ep, q_only, walls, ref_ep, decisions = [], [], [], [], 0
     for k in range(n):
         core.reset(30_000_000 + k)
-        t_act = t_q = 0.0
+        t_act = t_q = t_ref = 0.0
         w0 = time.perf_counter()
         while not core.done:
             inp = core.observation_input()
@@ -39,14 +39,20 @@ def _prediction(sc, n: int) -> tuple[list[float], list[float], list[float], int]
             q = pol._q.q_all(f.obs_index, f.obs_value, f.g, f.cells, f.f)
             a = int(np.argmax(q))
             t2 = time.perf_counter()
+            # baseline in the same run, same decision: the readable encoders + numpy Q
+            r = featurize_reference(inp, pol.team, pol.net.encoder, pol.net.pool_cells)
+            pol._q.q_all_numpy(r.obs_index, r.obs_value, r.g, r.cells, r.f)
+            t3 = time.perf_counter()
             t_act += t2 - t0
             t_q += t2 - t1
+            t_ref += t3 - t2
             core.step(a)
             decisions += 1
-        walls.append(time.perf_counter() - w0)
+        walls.append(time.perf_counter() - w0 - t_ref)
         per_ep.append(t_act)
         q_only.append(t_q)
-    return per_ep, q_only, walls, decisions // n
+        ref_ep.append(t_ref)
+    return per_ep, q_only, walls, ref_ep, decisions // n
 
 
 def _training(sc, n: int) -> float:
@@ -101,10 +107,11 @@ def run(quick: bool = False) -> str:
     torch.set_num_threads(1)
     sc = load_scenario("paper")
     n_pred, n_train, reps = (3, 8, 5) if quick else (20, 60, 30)
-    per_ep, q_only, walls, dec = _prediction(sc, n_pred)
+    per_ep, q_only, walls, ref_ep, dec = _prediction(sc, n_pred)
     train_s = _training(sc, n_train)
     dense, fact_t, fact_np, fact_jit, n_cand, width, encoder = _factored_vs_dense(sc, reps)
     p_med, q_med, w_med = statistics.median(per_ep), statistics.median(q_only), statistics.median(walls)
+    r_med = statistics.median(ref_ep)
     lines = [
         "## policy",
         "",
@@ -117,6 +124,8 @@ def run(quick: bool = False) -> str:
         f"| prediction (encode + all-candidate Q, inside `Policy.act`) | {p_med:.4f} | {PAPER_PRED_S} "
         f"| {PAPER_PRED_S / p_med:.1f}x | <= 0.02 |",
         f"| prediction, Q evaluation only | {q_med:.4f} | {PAPER_PRED_S} | {PAPER_PRED_S / q_med:.1f}x | <= 0.02 |",
+        f"| prediction with the readable encoders + numpy Q (baseline, same decisions) | {r_med:.4f} | {PAPER_PRED_S} "
+        f"| {PAPER_PRED_S / r_med:.1f}x | - |",
         f"| training (env + acting + {24} replay updates) | {train_s:.3f} | {PAPER_TRAIN_S} "
         f"| {PAPER_TRAIN_S / train_s:.1f}x | <= 0.2 |",
         f"| whole greedy episode wall time (env + policy) | {w_med:.3f} | - | - | - |",
@@ -133,6 +142,7 @@ def run(quick: bool = False) -> str:
         f"| {dense / fact_jit:.1f}x |",
         "",
         "Prediction encodes with the compiled `policy.relative.FastEncoderV2` (bit-equal to the readable "
-        "per-part encoders, tested); the readable path costs about 140 us per decision, the compiled one about 15 us.",
+        f"per-part encoders, tested): {r_med / p_med:.1f}x faster than the readable path on the same decisions "
+        f"({1e6 * p_med / dec:.0f} vs {1e6 * r_med / dec:.0f} us per decision).",
     ]
     return "\n".join(lines)
