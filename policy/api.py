@@ -64,6 +64,23 @@ class SartsaPolicy:
         self._q = NumpyQ(net)
         self.n_cells = net.n_cells
         self.last_q_values: np.ndarray | None = None
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """One decision on a made-up input, so that numba loads (or compiles) the encoder and Q kernels now,
+        at load time, and not inside the mission's first decision (measured: ~0.45 s on that one decision)."""
+        if self.net.encoder == "landscape-v1":
+            return
+        from .encoding import KnownFire, MapSpec, ObservationInput, TankerInfo
+
+        side = int(round(self.n_cells ** 0.5))
+        m = MapSpec(side, self.n_cells // max(side, 1), 10.0)
+        inp = ObservationInput(0.0, m, (KnownFire(0, 5.0, 5.0, 100.0, 1.0, 0, False, 0),), ((0.0, 0.0),),
+                               (TankerInfo(0.0, 0.0, 0.0, 1),), 0)
+        try:
+            self.q_values(inp)
+        except PolicyError:  # a non-square map: the first real decision compiles instead
+            pass
 
     def q_values(self, inp: ObservationInput) -> np.ndarray:
         from .sartsa import featurize_for
