@@ -22,13 +22,12 @@ from __future__ import annotations
 
 import itertools
 import math
-import operator
 from dataclasses import dataclass
 
 import numba
 import numpy as np
 
-from .encoding import _INTENSITY_SCALE_KW_M, MapSpec, ObservationInput, fire_arrays
+from .encoding import _FIRE_COLS, _GET, _INTENSITY_SCALE_KW_M, MapSpec, ObservationInput, fire_arrays
 
 __all__ = ["ENCODER_V1", "ENCODER_V2", "ENCODER_V3", "ENCODERS", "COARSE_ENCODERS", "CoarseGrid",
            "relative_observation", "relative_action_rows", "other_scout_travel", "FastEncoderV2"]
@@ -179,12 +178,11 @@ class FastEncoderV2:
                                 team.z_alpha, team.airbase_e_m, team.airbase_n_m, team.reload_time_s], dtype=float)
         self.iconst = np.array([m.width_cells - 1, m.height_cells - 1, grid.pool, grid.gw, grid.gh, grid.ew,
                                 grid.n_abs, grid.n_ego], dtype=np.int64)
-        self.get = operator.attrgetter("e_m", "n_m", "intensity_kw_m", "pos_std_m", "exploited_count",
-                                       "speed_m_s", "speed_std_m_s", "being_serviced", "found_by")
 
     def __call__(self, inp: ObservationInput):
         n = len(inp.fires)
-        a = np.fromiter(itertools.chain.from_iterable(map(self.get, inp.fires)), float, 9 * n).reshape(n, 9)
+        k = len(_FIRE_COLS)  # the kernel reads these columns by position
+        a = np.fromiter(itertools.chain.from_iterable(map(_GET, inp.fires)), float, k * n).reshape(n, k)
         sc = np.array(inp.scouts_e_n, dtype=float).reshape(-1, 2)
         tk = np.array([(k.e_m, k.n_m, k.free_at_s, k.loads_left) for k in inp.tankers], dtype=float).reshape(-1, 4)
         return _encode_v2(a, sc, tk, inp.agent_index, float(inp.t_s), float(inp.explore_progress),
