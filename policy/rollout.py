@@ -1,8 +1,9 @@
 """Run episodes of the core environment: with any Policy (evaluation) or with the learner (training).
 
 For training, each scout's timeline is turned into Eq. 8 transitions with its reward buffer
-``B_i`` (see `policy.sartsa`): a team reward logged at ``t_k`` is added to every scout's open
-transition that started at ``t_i < t_k``, discounted by ``gamma^(t_k - t_i)``.
+``B_i`` (see `policy.sartsa`): a team reward logged at ``t_k`` is added to each scout's open
+transition that started at ``t_i < t_k``, discounted by ``gamma^(t_k - t_i)`` and weighted by that
+scout's share of it (``TrainConfig.credit``: 1 for everyone with "team", the drop's scout with "own", ...).
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ def run_learning_episode(core: FirefightCore, seed: int, learner, eps: float, rn
     pending: list = [None] * core.n_scouts  # [features, action, t_i, B]
     n_log = 0
 
-    mode = getattr(learner.cfg, "credit", "team")
+    mode = learner.cfg.credit
 
     def share(k: int, j: int) -> float:
         """Scout j's share of reward k: all (team), its drops' (own), its finds' (finder), half each (split)."""
