@@ -134,16 +134,9 @@ def _n_features(encoder: str) -> int:
 
 def featurize(inp: ObservationInput, team: TeamModel, encoder: str = ENCODER_V1, pool: int = 1) -> Features:
     """The network input of one decision for ``encoder`` (v2/v3 need the coarse grid's ``pool``)."""
-    if encoder in COARSE_ENCODERS:
-        key = (inp.map, pool, team, encoder)
-        enc = _FAST.get(key)
-        if enc is None:
-            enc = _FAST[key] = FastEncoderV2(CoarseGrid(inp.map, pool), team, _n_features(encoder))
-        return Features(*enc(inp))
+    if encoder in COARSE_ENCODERS:  # the hot paths (acting, training) keep one encoder per net: featurize_for
+        return Features(*FastEncoderV2(CoarseGrid(inp.map, pool), team, _n_features(encoder))(inp))
     return featurize_reference(inp, team, encoder, pool)
-
-
-_FAST: dict = {}
 
 
 def featurize_reference(inp: ObservationInput, team: TeamModel, encoder: str = ENCODER_V1, pool: int = 1) -> Features:
