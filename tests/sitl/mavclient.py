@@ -140,7 +140,13 @@ class Client:
 
 
 class LossyRelay:
-    """Forwards UDP between a vehicle and a client, dropping each datagram with ``p_drop``."""
+    """Forwards UDP between vehicles and a client, dropping each datagram with ``p_drop``.
+
+    Like a radio link to a whole team: the client's datagrams go to every vehicle heard so far
+    (each copy dropped independently), and the vehicles ignore what is not addressed to them. (A
+    single "last vehicle heard" address sent the client's packets to the wrong vehicle about half
+    the time with two vehicles on the link, which made the lossy-upload test flaky.)
+    """
 
     def __init__(self, client_port: int, p_drop: float = 0.2, seed: int = 0):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -148,7 +154,7 @@ class LossyRelay:
         self.sock.settimeout(0.1)
         self.port = self.sock.getsockname()[1]
         self.client = ("127.0.0.1", client_port)
-        self.vehicle = None
+        self.vehicles: list = []  # every vehicle address heard, in order
         self.p_drop = p_drop
         self.rng = np.random.default_rng(seed)
         self.n_forwarded = 0
@@ -164,20 +170,20 @@ class LossyRelay:
             except (TimeoutError, OSError):
                 continue
             if addr != self.client:
-                self.vehicle = addr
-                dst = self.client
+                if addr not in self.vehicles:
+                    self.vehicles.append(addr)
+                dsts = [self.client]
             else:
-                dst = self.vehicle
-            if dst is None:
-                continue
-            if self.rng.uniform() < self.p_drop:
-                self.n_dropped += 1
-                continue
-            self.n_forwarded += 1
-            try:
-                self.sock.sendto(data, dst)
-            except OSError:
-                pass
+                dsts = list(self.vehicles)
+            for dst in dsts:
+                if self.rng.uniform() < self.p_drop:
+                    self.n_dropped += 1
+                    continue
+                self.n_forwarded += 1
+                try:
+                    self.sock.sendto(data, dst)
+                except OSError:
+                    pass
 
     def close(self):
         self._stop.set()
