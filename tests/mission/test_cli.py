@@ -95,14 +95,20 @@ def test_ctrl_c_stops_the_sitl_child_and_leaves_a_complete_log(tmp_path, tcp_por
     assert summaries and summaries[-1]["reason"] == "interrupted" and not summaries[-1]["finished"]
 
 
-def test_mavlink_url_flies_vehicles_that_are_already_up(tmp_path, tcp_port):
-    """Without --sitl: the SITL is started by someone else; we join with --mavlink and fly."""
+def _outside_sitl(speedup: str, *extra: str):
+    """``python -m sitl --scenario test`` started by someone else, sending MAVLink to a free UDP port."""
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         udp = s.getsockname()[1]
-    sitl = subprocess.Popen([PY, "-m", "sitl", "--scenario", "test", "--speedup", "20", "--base-port", "0",
-                             "--mavlink-out", f"udp:127.0.0.1:{udp}", "--zenoh-connect", f"tcp/127.0.0.1:{tcp_port}"],
+    sitl = subprocess.Popen([PY, "-m", "sitl", "--scenario", "test", "--speedup", speedup, "--base-port", "0",
+                             "--mavlink-out", f"udp:127.0.0.1:{udp}", *extra],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    return sitl, udp
+
+
+def test_mavlink_url_flies_vehicles_that_are_already_up(tmp_path, tcp_port):
+    """Without --sitl: the SITL is started by someone else; we join with --mavlink and fly."""
+    sitl, udp = _outside_sitl("20", "--zenoh-connect", f"tcp/127.0.0.1:{tcp_port}")
     try:
         assert "SITL ready" in sitl.stdout.readline()
         r = _gs("--mavlink", f"udpin:127.0.0.1:{udp}", "--scenario", "test", "--policy", "myopic",
@@ -122,12 +128,7 @@ def test_without_any_truth_the_team_finishes_on_its_own_belief(tmp_path, tcp_por
     """SITL without a referee channel: nothing to score, but the mission still ends because the
     team's own picture (no track left after a full sweep) says every fire is out, and the SITL's
     own count agrees."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        udp = s.getsockname()[1]
-    sitl = subprocess.Popen([PY, "-m", "sitl", "--scenario", "test", "--speedup", "30", "--base-port", "0",
-                             "--mavlink-out", f"udp:127.0.0.1:{udp}", "--no-zenoh"],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    sitl, udp = _outside_sitl("30", "--no-zenoh")
     try:
         assert "SITL ready" in sitl.stdout.readline()
         r = _gs("--mavlink", f"udpin:127.0.0.1:{udp}", "--scenario", "test", "--policy", "myopic",
