@@ -97,6 +97,8 @@ class TrainConfig:
             raise ValueError(f"encoder must be one of {ENCODERS}, got {self.encoder!r}")
         if self.credit not in CREDITS:
             raise ValueError(f"credit must be one of {CREDITS}, got {self.credit!r}")
+        if self.guide not in ("", "myopic", "coop"):
+            raise ValueError(f"guide must be myopic or coop (or empty), got {self.guide!r}")
 
     def guide_probability(self, episode: int) -> float:
         """Share of behaviour decisions taken by the guide heuristic (decays with epsilon)."""

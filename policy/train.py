@@ -58,8 +58,6 @@ def train(scenario, cfg: TrainConfig, out: Path, env_cfg: EnvConfig | None = Non
     if cfg.guide:
         from .api import load_policy
 
-        if cfg.guide not in ("myopic", "coop"):
-            raise ValueError(f"guide must be myopic or coop, got {cfg.guide!r}")
         guide = load_policy(cfg.guide, scenario)
     meta = {"train_config": dataclasses.asdict(cfg), "env_config": dataclasses.asdict(env_cfg),
             "scenario": scenario_to_dict(scenario), "scenario_name": scenario.name}
