@@ -13,11 +13,11 @@ import time
 
 import numpy as np
 
+from contracts.scenario import load_scenario
 from estimators import FirespotEKF, FirespotTracker, TrackerConfig, simulate_detection
-from estimators.measurement import measure, measurement_jacobian, measurement_residual
 from estimators.tracker import _det_arrays, batch_innovation, batch_update
-from sitl.scenario import load_scenario
-from sitl.world import SpotTruth
+from models.camera import measure, measurement_jacobian, measurement_residual
+from models.world import SpotTruth
 
 __all__ = ["run"]
 
@@ -50,7 +50,7 @@ def _fires(n: int) -> list[SpotTruth]:
 
 
 def _move(s: SpotTruth, t: float) -> SpotTruth:
-    from sitl.fire_dynamics import spread_velocity
+    from models.fire import spread_velocity
 
     v = spread_velocity(s.r, s.u, s.theta_rad, SC.fire.spread_scale_m_s)
     return SpotTruth(s.id, s.x_m + v[0] * t, s.y_m + v[1] * t, v[0], v[1], 800.0, 800.0, s.r, s.u, s.theta_rad,

@@ -47,7 +47,7 @@ def _time_bare(scenario, sim_s: float) -> tuple[float, float]:
 
 def _team_flying(scenario):
     """The demo team in its working state: scouts airborne on GUIDED legs, tankers holding."""
-    from sitl.vehicle_api import CopterMode
+    from contracts.vehicle import CopterMode
     from sitl.vehicles import make_team
 
     team = make_team(scenario)
@@ -81,8 +81,8 @@ def _time_team(scenario, sim_s: float, step_s: float = 0.05) -> tuple[float, flo
 
 
 def run(quick: bool = False) -> str:
+    from contracts.scenario import load_scenario
     from sitl.jsbsim_props import quiet_stdio  # noqa: F401 - JSBSim import check
-    from sitl.scenario import load_scenario
 
     sc = load_scenario("demo")
     reps = 1 if quick else 5

@@ -34,8 +34,8 @@ def _free_tcp() -> int:
 
 
 def _pick_policy(scenario: str) -> tuple[str, str]:
+    from contracts.scenario import load_scenario
     from mission.policies import PolicySpecError, resolve_policy
-    from sitl.scenario import load_scenario
 
     try:
         resolve_policy("sartsa", load_scenario(scenario))
@@ -72,7 +72,7 @@ def _mission(scenario: str, policy: str, tmp: Path, speedup: str | None) -> tupl
 def _throughput(packets: list, reps: int) -> tuple[float, float]:
     from mcap.writer import CompressionType, Writer
 
-    from mission.dialect import mavlink
+    from contracts.dialect import mavlink
     from mission.recorder import Recorder, mavlink_record
 
     parser = mavlink.MAVLink(None)

@@ -8,9 +8,9 @@ import time
 
 import numpy as np
 
+from contracts.scenario import load_scenario
+from models.world import FireWorld
 from planner import LinearGaussianTarget, PlannerConfig, TankerState, build_waypoint_list, service_time_bound
-from sitl.scenario import load_scenario
-from sitl.world import FireWorld
 
 __all__ = ["run"]
 

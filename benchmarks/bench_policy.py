@@ -102,7 +102,7 @@ def _factored_vs_dense(sc, reps: int) -> tuple[float, float, float, int]:
 
 
 def run(quick: bool = False) -> str:
-    from sitl.scenario import load_scenario
+    from contracts.scenario import load_scenario
 
     torch.set_num_threads(1)
     sc = load_scenario("paper")

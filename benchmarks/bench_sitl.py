@@ -27,7 +27,7 @@ def _sink_port() -> tuple[socket.socket, int]:
 
 def _fly(team, scenario) -> None:
     """Scouts armed and climbing to a GUIDED target over the map; tankers in their holding pattern."""
-    from sitl.vehicle_api import CopterMode
+    from contracts.vehicle import CopterMode
 
     for i, v in enumerate(x for x in team if x.kind == "scout"):
         v.set_mode(CopterMode.GUIDED)
@@ -86,7 +86,7 @@ def _time_sitl(scenario, sim_s: float, warm_s: float) -> tuple[float, float, int
 
 
 def run(quick: bool = False) -> str:
-    from sitl.scenario import load_scenario
+    from contracts.scenario import load_scenario
 
     sc = load_scenario("demo")
     reps = 1 if quick else 5

@@ -5,8 +5,8 @@ from __future__ import annotations
 import statistics
 import time
 
-from sitl.scenario import load_scenario
-from sitl.world import DropFootprint, FireWorld
+from contracts.scenario import load_scenario
+from models.world import DropFootprint, FireWorld
 
 __all__ = ["run"]
 
@@ -58,7 +58,7 @@ def run(quick: bool = False) -> str:
         rows.append(f"| {n} | {per_s * 1e6:.1f} | {per_s / base:.1f}x | {jump * 1e6:.1f} | "
                     f"{snap * 1e3:.3f} | {drop * 1e3:.3f} |")
     return "\n".join([
-        "## World model (`sitl.world.FireWorld`)",
+        "## World model (`models.world.FireWorld`)",
         "",
         "`python -m benchmarks world` — wall time to advance the fire world, per simulated second,",
         "with spotting on (rate 1e-3 /s per spot). 'stepped' advances in 0.5 s steps (the SITL's",

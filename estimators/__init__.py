@@ -1,11 +1,10 @@
 """Firespot state estimation: the camera measurement contract, an EKF per fire (filterpy), a
 multi-target tracker, and closed-form covariance forecasts for the planner (docs/ESTIMATORS.md).
 
-Independent of MAVLink, Zenoh and mission code; the fire's motion comes from sitl.fire_dynamics.
+Independent of MAVLink, Zenoh and mission code; the fire's motion comes from models.fire.
 """
 
-from .ekf import FirespotEKF
-from .measurement import (
+from models.camera import (
     Detection,
     MeasurementNoise,
     initial_state_from_detection,
@@ -13,6 +12,8 @@ from .measurement import (
     simulate_detection,
     simulate_scan,
 )
+
+from .ekf import FirespotEKF
 from .process import ProcessNoise, forecast
 from .track import Track
 from .tracker import FirespotTracker, TrackerConfig

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
-from .measurement import (
+from models.camera import (
     DIM_Z,
     Detection,
     initial_state_from_detection,
@@ -21,6 +21,7 @@ from .measurement import (
     measurement_jacobian,
     measurement_residual,
 )
+
 from .process import DIM_X, ProcessNoise, fx, process_jacobian, process_noise
 
 __all__ = ["FirespotEKF"]

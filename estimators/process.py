@@ -7,7 +7,7 @@ position) amounts to; the 5-state form drops the three dead rows.
 Mean: ``q <- q + dt * k C(R, U) D(theta)`` (``k`` = the scenario's ``spread_scale_m_s``), R, U,
 theta constant. Noise: continuous white noise of intensities ``Qc = diag(q_pos, q_pos, q_R,
 q_U, q_theta)`` (random walks), discretised exactly for the linearised model ``A = [[0, J],
-[0, 0]]`` (``J = d qdot / d(R, U, theta)`` from :mod:`sitl.fire_dynamics`, exact derivatives,
+[0, 0]]`` (``J = d qdot / d(R, U, theta)`` from :mod:`models.fire`, exact derivatives,
 not the paper's Eq. 33):
 
     F(dt) = [[I, dt J], [0, I]]
@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sitl.fire_dynamics import spread_rate, spread_rate_grad, spread_velocity, spread_velocity_jacobian
+from models.fire import spread_rate, spread_rate_grad, spread_velocity, spread_velocity_jacobian
 
 __all__ = [
     "DIM_X",

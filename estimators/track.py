@@ -25,9 +25,9 @@ from statistics import NormalDist
 import numpy as np
 from scipy.stats import chi2
 
-from sitl.fire_dynamics import spread_rate, spread_rate_grad
+from models.camera import MeasurementNoise, measurement_jacobian, wrap_angle
+from models.fire import spread_rate, spread_rate_grad
 
-from .measurement import MeasurementNoise, measurement_jacobian, wrap_angle
 from .process import ProcessNoise, batch_predict, batch_velocity_and_jacobian, edge_time
 
 __all__ = ["Track", "TrackContext"]

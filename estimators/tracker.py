@@ -41,7 +41,15 @@ from scipy.optimize import linear_sum_assignment
 from scipy.special import ndtr
 from scipy.stats import chi2
 
-from .measurement import DIM_Z, Detection, MeasurementNoise, initial_state_from_detection, wrap_angle
+from models.camera import (
+    DIM_Z,
+    Detection,
+    MeasurementNoise,
+    footprint_radius_m,
+    initial_state_from_detection,
+    wrap_angle,
+)
+
 from .process import DIM_X, ProcessNoise, batch_predict, batch_velocity_and_jacobian, edge_time
 from .track import Track, TrackContext
 
@@ -85,7 +93,7 @@ class TrackerConfig:
         return cls(**kw)
 
     def footprint_radius_m(self, altitude_m: float) -> float:
-        return altitude_m * math.tan(math.radians(self.camera_half_angle_deg))
+        return footprint_radius_m(altitude_m, self.camera_half_angle_deg)
 
 
 def batch_innovation(X, P, Z, poses, Rm):

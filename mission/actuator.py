@@ -13,9 +13,9 @@ import logging
 import queue
 import threading
 
-from sitl.vehicle_api import CopterMode, PlaneMode
+from contracts.dialect import mavlink
+from contracts.vehicle import CopterMode, PlaneMode
 
-from .dialect import mavlink
 from .link import FleetLink, LinkError
 
 __all__ = ["LinkActuator", "RecordingActuator"]

@@ -34,16 +34,17 @@ from typing import Protocol
 
 import numpy as np
 
+from contracts import topics
+from contracts.vehicle import DROP_SERVO_CHANNEL, DROP_SERVO_PWM_RELEASE, CopterMode, MissionItem, PlaneMode
 from estimators import Detection, FirespotTracker
-from sitl.geo import LocalFrame
-from sitl.vehicle_api import DROP_SERVO_CHANNEL, DROP_SERVO_PWM_RELEASE, CopterMode, MissionItem, PlaneMode
+from models.aircraft import drop_footprint, holding_radius_m, retardant_throw_m, turn_radius_m
+from models.geo import LocalFrame
 
-from . import topics
 from .link import VehicleProxy
 from .sweep import SweepPlan
 
 __all__ = ["CORE_TYPES", "Actuator", "MissionCore", "ScoutTask", "TankerTask", "detection_from_message",
-           "mission_items", "drop_run", "release_lead_m"]
+           "mission_items", "drop_run"]
 
 #: The messages the core reads; it ignores every other type (ATTITUDE, VFR_HUD, GPS_RAW_INT ...
 #: are half the traffic), so the ground station does not even queue them for it.
@@ -77,16 +78,6 @@ def detection_from_message(msg) -> Detection:
         intensity_kw_m=msg.intensity_kw_m, angle_std_rad=msg.angle_std_rad, r_std=msg.r_std,
         u_std=msg.u_std, theta_std_rad=msg.theta_std_rad,
     )
-
-
-def release_lead_m(groundspeed_m_s: float, height_m: float, tau_s: float = 1.2) -> float:
-    """How far before the aim point to release: the retardant flies on while it falls.
-
-    The drop-calculator model of the SITL's tanker (docs/FLIGHT.md): free fall
-    ``t = sqrt(2 h / g)``, horizontal speed decaying with time constant ``tau_s``.
-    """
-    t_fall = math.sqrt(2.0 * max(height_m, 0.0) / 9.80665)
-    return groundspeed_m_s * tau_s * (1.0 - math.exp(-t_fall / tau_s))
 
 
 def drop_run(start_pose, points, run_in_m: float, lead_m: float, entry_fracs: tuple = (1.0, 3.5 / 6.0, 1.5 / 6.0)):
@@ -510,9 +501,8 @@ class MissionCore:
         home = (self.sc.site.airbase_e_m, self.sc.site.airbase_n_m)
         v = self.views[tid]
         tks = self.sc.tankers
-        radius = tks.cruise_speed_m_s ** 2 / (9.80665 * math.tan(math.radians(tks.bank_max_deg)))
         wps, rel_idx = drop_run((v.e_m, v.n_m, math.radians(v.heading_deg)), pts, tks.run_in_m,
-                                release_lead_m(tks.cruise_speed_m_s, tks.altitude_m))
+                                retardant_throw_m(tks.cruise_speed_m_s, tks.altitude_m))
         items, releases = mission_items(self.frame, home, wps, rel_idx, tks.altitude_m,
                                         end_en=None)
         ids = tuple(sorted({i for p in pts for i in p.track_ids}))
@@ -529,7 +519,7 @@ class MissionCore:
                    n_points=len(pts), cut_reason=plan.cut_reason)
         self.sink(topics.KEY_DECISION, dec)
         self._publish_task(tk)
-        margin = 60.0 + 2 * math.pi * radius / tks.cruise_speed_m_s
+        margin = 60.0 + 2 * math.pi * turn_radius_m(tks.cruise_speed_m_s, tks.bank_max_deg) / tks.cruise_speed_m_s
         task.phase, task.since_t, task.task_id = "watch", self._t, tk.task_id
         task.deadline_t = self._t + (plan.t_ub_s or 0.0) + margin
 
@@ -568,7 +558,7 @@ class MissionCore:
 
     def turn_radius_m(self) -> float:
         tks = self.sc.tankers
-        return tks.cruise_speed_m_s ** 2 / (9.80665 * math.tan(math.radians(tks.bank_max_deg)))
+        return turn_radius_m(tks.cruise_speed_m_s, tks.bank_max_deg)
 
     def staging_point(self, k: int, n: int) -> tuple[float, float]:
         """Where idle tankers loiter: towards the airbase, far enough out that a drop run's
@@ -585,7 +575,9 @@ class MissionCore:
         base = math.atan2(be, bn) if math.hypot(be, bn) > 1.0 else math.radians(225.0)
         ang = base + math.radians(20.0) * (k - (n - 1) / 2)
         r = self.turn_radius_m()
-        dist = self.sc.tankers.run_in_m + max(600.0, 1.15 * r) + 2.0 * r + 0.5 * math.hypot(w, h)
+        tks = self.sc.tankers
+        hold = holding_radius_m(tks.cruise_speed_m_s, tks.bank_max_deg)
+        dist = tks.run_in_m + hold + 2.0 * r + 0.5 * math.hypot(w, h)
         return ce + dist * math.sin(ang), cn + dist * math.cos(ang)
 
     def _stage(self, tid: int) -> None:
@@ -623,7 +615,7 @@ class MissionCore:
         through it (perpendicular to the run-in; its acceptance radius is 3 m). The last
         GLOBAL_POSITION_INT (position, velocity, ``time_boot_ms``) is moved along its velocity to
         that line: the release point and time. The footprint centre is the release point plus
-        the retardant's throw along the ground track (``release_lead_m``, the drop-calculator
+        the retardant's throw along the ground track (``models.aircraft.drop_footprint``, the drop-calculator
         model the mission plans with). At 4 Hz telemetry the last position is up to 15 m and,
         when the MISSION_CURRENT that reports the release overtakes it, more off."""
         gs = math.hypot(v.ve_m_s, v.vn_m_s)
@@ -635,11 +627,12 @@ class MissionCore:
                 dt = ((we - e) * ue + (wn - n) * un) / closing
                 if abs(dt) <= 5.0:  # else the line is not the one flown: keep the report
                     e, n, t = e + v.ve_m_s * dt, n + v.vn_m_s * dt, t + dt
-        throw = release_lead_m(gs, max(v.u_m, 0.0) if math.isfinite(v.u_m) else self.sc.tankers.altitude_m)
-        track = math.atan2(v.ve_m_s, v.vn_m_s) if gs > 1.0 else math.radians(v.heading_deg)
+        tks = self.sc.tankers
+        fp = drop_footprint(e, n, max(v.u_m, 0.0) if math.isfinite(v.u_m) else tks.altitude_m, v.ve_m_s, v.vn_m_s,
+                            tks.drop_length_m, tks.drop_width_m, fallback_track_rad=math.radians(v.heading_deg))
         return {"release_e_m": e, "release_n_m": n, "release_t_s": t,
-                "footprint_e_m": e + throw * math.sin(track), "footprint_n_m": n + throw * math.cos(track),
-                "footprint_heading_deg": math.degrees(track) % 360.0}
+                "footprint_e_m": fp.center_e_m, "footprint_n_m": fp.center_n_m,
+                "footprint_heading_deg": math.degrees(fp.heading_rad) % 360.0}
 
     def _finish_task(self, tk: TankerTask, status: str) -> None:
         tk.status, tk.done_t = status, self._t

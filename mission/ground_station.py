@@ -27,14 +27,15 @@ import sys
 import time
 from pathlib import Path
 
-from sitl.geo import LocalFrame
-from sitl.scenario import ScenarioError, load_scenario, scenario_to_toml
+from contracts import topics
+from contracts.bus import DEFAULT_LISTEN, Bus, BusError
+from contracts.links import LinkUrlError, parse_link_url
+from contracts.scenario import ScenarioError, load_scenario, scenario_to_toml
+from models.geo import LocalFrame
 
-from . import topics
 from .actuator import LinkActuator
-from .bus import DEFAULT_LISTEN, Bus, BusError
 from .core import CORE_TYPES, MissionCore
-from .link import FleetLink, LinkError, parse_udp_url
+from .link import FleetLink, LinkError
 from .planning import PlannerBridge
 from .policies import PolicySpecError, resolve_policy
 from .recorder import Recorder
@@ -378,12 +379,12 @@ def main(argv: list[str] | None = None) -> int:
         if args.mavlink and args.sitl:
             raise ScenarioError("give either --sitl or --mavlink URL, not both")
         if args.mavlink:
-            parse_udp_url(args.mavlink)
+            parse_link_url(args.mavlink, ("udpin", "udpout", "udp"))
         for fwd in args.forward:
-            parse_udp_url(fwd)
+            parse_link_url(fwd, ("udp", "udpout"))
         seed = sc.seed if args.seed is None else args.seed
         policy = resolve_policy(args.policy, sc)
-    except (ScenarioError, PolicySpecError, LinkError) as exc:
+    except (ScenarioError, PolicySpecError, LinkError, LinkUrlError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     return GroundStation(args, sc, policy, seed).run()

@@ -27,10 +27,10 @@ from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from sitl.geo import LocalFrame
-from sitl.vehicle_api import CopterMode, PlaneMode
-
-from .dialect import mavlink
+from contracts.dialect import mavlink
+from contracts.links import LinkUrlError, parse_link_url
+from contracts.vehicle import CopterMode, PlaneMode
+from models.geo import LocalFrame
 
 __all__ = [
     "LinkError",
@@ -38,7 +38,6 @@ __all__ = [
     "MissionUploadError",
     "FleetLink",
     "VehicleProxy",
-    "parse_udp_url",
     "GCS_SYSID",
     "GCS_COMPID",
 ]
@@ -67,23 +66,6 @@ class MissionUploadError(LinkError):
     def __init__(self, msg: str, result: int | None):
         super().__init__(msg)
         self.result = result
-
-
-def parse_udp_url(url: str, default_host: str = "127.0.0.1") -> tuple[str, int]:
-    """``udp:HOST:PORT`` / ``udpin:HOST:PORT`` / ``udpout:...`` / ``HOST:PORT`` -> (host, port)."""
-    rest = url
-    for prefix in ("udpin:", "udpout:", "udp:", "udpin://", "udp://"):
-        if url.startswith(prefix):
-            rest = url[len(prefix):].lstrip("/")
-            break
-    host, _, port_s = rest.rpartition(":")
-    try:
-        port = int(port_s)
-    except ValueError:
-        raise LinkError(f"bad UDP URL {url!r}: expected udp:HOST:PORT") from None
-    if not 0 <= port <= 65535 or (rest.count(":") != 1 and not rest.startswith("[")):
-        raise LinkError(f"bad UDP URL {url!r}: expected udp:HOST:PORT")
-    return (host or default_host), port
 
 
 class _Sink:
@@ -151,7 +133,7 @@ class VehicleProxy:
         return self.landed_state == 1  # MAV_LANDED_STATE_ON_GROUND
 
     def state_dict(self) -> dict:
-        """The VEHICLE_STATE payload of mission.topics."""
+        """The VEHICLE_STATE payload of contracts.topics."""
         return {
             "t": self.t_s, "sysid": self.sysid, "kind": self.kind, "mode": self.mode,
             "custom_mode": self.custom_mode, "armed": self.armed,
@@ -358,7 +340,11 @@ class FleetLink:
 
     def __init__(self, url: str, frame: LocalFrame, *, sysid: int = GCS_SYSID, compid: int = GCS_COMPID,
                  heartbeat_timeout_s: float = 5.0, tap: Callable | None = None):
-        host, port = parse_udp_url(url)
+        try:
+            lu = parse_link_url(url, ("udpin", "udpout", "udp"))
+        except LinkUrlError as exc:
+            raise LinkError(str(exc)) from None
+        host, port = lu.address
         self.frame = frame
         self.sysid, self.compid = sysid, compid
         self.heartbeat_timeout_s = heartbeat_timeout_s
@@ -379,7 +365,7 @@ class FleetLink:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._peer = None
         try:
-            if url.startswith("udpout:"):
+            if lu.scheme == "udpout":
                 self._peer = (host, port)
                 self.sock.bind(("127.0.0.1" if host in ("127.0.0.1", "localhost") else "0.0.0.0", 0))
             else:
@@ -525,7 +511,10 @@ class FleetLink:
 
     def add_forward(self, url: str) -> None:
         """Mirror all vehicle traffic to ``udp:HOST:PORT`` and route its replies back."""
-        host, port = parse_udp_url(url)
+        try:
+            host, port = parse_link_url(url, ("udp", "udpout")).address
+        except LinkUrlError as exc:
+            raise LinkError(str(exc)) from None
         fsock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         fsock.bind(("127.0.0.1" if host in ("127.0.0.1", "localhost") else "0.0.0.0", 0))
         fsock.settimeout(0.2)

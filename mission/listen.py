@@ -12,7 +12,7 @@ import sys
 import threading
 import time
 
-from .bus import DEFAULT_LISTEN, Bus, BusError
+from contracts.bus import DEFAULT_LISTEN, Bus, BusError
 
 __all__ = ["main"]
 

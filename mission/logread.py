@@ -262,7 +262,7 @@ class RunLog:
     mcap_path: Path
     status: ReadStatus
     records: dict[str, list[tuple[float, dict]]]
-    scenario: object | None = None  # sitl.scenario.Scenario
+    scenario: object | None = None  # contracts.scenario.Scenario
     scenario_note: str = ""
 
     def topic(self, name: str) -> list[tuple[float, dict]]:
@@ -332,7 +332,7 @@ def analysis_topic(topic: str) -> bool:
 
 
 def _load_scenario(run_dir: Path, records: dict) -> tuple[object | None, str]:
-    from sitl.scenario import ScenarioError, load_scenario
+    from contracts.scenario import ScenarioError, load_scenario
 
     candidates = [run_dir / "scenario.toml"] + sorted(p for p in run_dir.glob("*.toml") if p.name != "scenario.toml")
     for p in candidates:

@@ -1,7 +1,7 @@
 """MCAP flight log: every MAVLink message both ways, LocationFix per vehicle, all bus payloads.
 
 One file ``logs/<run-id>/<run-id>.mcap`` plus ``scenario.toml`` (the resolved scenario) beside it.
-Topics and payload shapes are :mod:`mission.topics`'; every payload is strict JSON
+Topics and payload shapes are :mod:`contracts.topics`'; every payload is strict JSON
 (``allow_nan=False``).
 
 Times: ``log_time`` = ``publish_time`` = the payload's sim time ``t`` in nanoseconds (the SITL
@@ -29,8 +29,8 @@ from pathlib import Path
 
 from mcap.writer import CompressionType, Writer
 
-from . import topics
-from .jsonenc import clean, dumps
+from contracts import topics
+from contracts.jsonenc import clean, dumps
 
 __all__ = ["Recorder", "location_fix", "mavlink_record"]
 

@@ -1,6 +1,6 @@
 """``python -m mission.replay logs/<run-id>/ [--speedup X]``: republish a recorded mission on Zenoh.
 
-Every recorded bus payload (the topics with a Zenoh key in :mod:`mission.topics`: vehicle
+Every recorded bus payload (the topics with a Zenoh key in :mod:`contracts.topics`: vehicle
 states, tracks, decisions, tasks, summary, truth) is put again, byte for byte, on its key
 (``/tracks`` -> ``firefight/tracks``) at the recorded pace divided by ``--speedup``, so live tools
 (``mission.listen``, dashboards) can be developed against a recorded mission. MAVLink records and
@@ -23,7 +23,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from mission import topics
+from contracts import topics
 from mission.logread import LogError, McapScan, find_mcap
 
 __all__ = ["ReplaySample", "ReplayStats", "zenoh_key_of_topic", "load_samples", "replay", "main"]
@@ -93,7 +93,7 @@ def replay(samples: list[ReplaySample], put: Callable[[str, bytes], None], speed
 
 
 def _parser() -> argparse.ArgumentParser:
-    from mission.bus import DEFAULT_LISTEN
+    from contracts.bus import DEFAULT_LISTEN
 
     ap = argparse.ArgumentParser(prog="python -m mission.replay", description=__doc__.split("\n\n")[0])
     ap.add_argument("run", help="run directory logs/<run-id>/ (or its .mcap file)")
@@ -125,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     import zenoh
 
-    from mission.bus import DEFAULT_LISTEN, zenoh_config
+    from contracts.bus import DEFAULT_LISTEN, zenoh_config
 
     listen = [DEFAULT_LISTEN] if args.zenoh_listen is None else args.zenoh_listen
     try:

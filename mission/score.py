@@ -1,7 +1,7 @@
 """The end-of-mission summary: the referee's truth and the ground station's own records.
 
 Truth (``firefight/truth/**``) reaches this class and the recorder only; the mission core never
-sees it. Figures (SUMMARY of :mod:`mission.topics`):
+sees it. Figures (SUMMARY of :mod:`contracts.topics`):
 
 * time to find all / extinguish all: the referee's ``all_found`` / ``all_out`` events;
 * discounted reward: every ``out`` event earns ``100 * I0 / sum(I0 of all spots born)``

@@ -4,7 +4,7 @@ Everything here is a frozen dataclass or a Protocol; the planner's functions nev
 their inputs and never do I/O. Time arguments ``tau_s`` are seconds *from now* (the time the
 track estimate refers to, which the caller aligns with ``now_s``); positions are ENU metres.
 Headings follow the project convention: radians from north towards east (compass), as in
-``sitl.world.DropFootprint``.
+``models.world.DropFootprint``.
 """
 
 from __future__ import annotations
@@ -14,6 +14,9 @@ from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
 import numpy as np
+
+from models.aircraft import G_M_S2, turn_radius_m, turn_rate_rad_s
+from models.camera import footprint_radius_m
 
 __all__ = [
     "PlannerTarget",
@@ -27,7 +30,6 @@ __all__ = [
     "G_M_S2",
 ]
 
-G_M_S2 = 9.80665
 #: Why a waypoint list stopped growing (``None``: not cut, e.g. a list of zero candidates).
 CUT_REASONS = (None, "teb", "battery", "capacity", "escape", "no_bound", "exhausted")
 
@@ -186,13 +188,13 @@ class TankerState:
                       home_m=None) -> TankerState:
         """From ``scenario.tankers``: ``omega = g tan(bank)/v`` and ``R = v^2/(g tan(bank))`` at cruise."""
         tk = scenario.tankers
-        g_tan = G_M_S2 * math.tan(math.radians(tk.bank_max_deg))
         if home_m is None:
             home_m = (scenario.site.airbase_e_m, scenario.site.airbase_n_m)
         return cls(
             id=int(id), position_m=position_m, heading_rad=float(heading_rad),
             v_min_m_s=tk.v_min_m_s, v_max_m_s=tk.v_max_m_s, cruise_speed_m_s=tk.cruise_speed_m_s,
-            omega_max_rad_s=g_tan / tk.cruise_speed_m_s, min_turn_radius_m=tk.cruise_speed_m_s ** 2 / g_tan,
+            omega_max_rad_s=turn_rate_rad_s(tk.cruise_speed_m_s, tk.bank_max_deg),
+            min_turn_radius_m=turn_radius_m(tk.cruise_speed_m_s, tk.bank_max_deg),
             loads_remaining=tk.capacity_drops if loads_remaining is None else int(loads_remaining),
             battery_time_left_s=tk.battery_s if battery_time_left_s is None else float(battery_time_left_s),
             available_at_s=float(available_at_s), home_m=home_m,
@@ -258,7 +260,7 @@ class PlannerConfig:
         innovation exceeds what the sensor itself contributes by a drop radius fails.
         """
         sc, m = scenario.scouts, scenario.mission
-        fov = 2.0 * sc.altitude_m * math.tan(math.radians(sc.camera_half_angle_deg))
+        fov = 2.0 * footprint_radius_m(sc.altitude_m, sc.camera_half_angle_deg)
         gamma = 2 * sc.angle_noise_rad ** 2 + sc.r_noise ** 2 + sc.u_noise ** 2 + sc.theta_noise_rad ** 2
         kw = dict(alpha=m.alpha, teb_mode=m.teb_mode, teb_radius_m=m.teb_radius_m,
                   teb_trace_threshold=(m.teb_radius_m / sc.altitude_m) ** 2 + gamma,

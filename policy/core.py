@@ -2,7 +2,7 @@
 
 `FirefightCore` is the plain world-facing class; `policy.env.FirefightAEC` is the thin
 PettingZoo adapter over it (PettingZoo's pursuit_base/pursuit split). Ground truth is
-`sitl.world.FireWorld`; nothing here re-implements fire physics.
+`models.world.FireWorld`; nothing here re-implements fire physics.
 
 Time advances from event to event. An *event* is a perception agent (scout) becoming idle; the
 policy is then asked for that scout's next action. Internal events (end of an observation, a
@@ -42,7 +42,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sitl.world import DropFootprint, FireWorld
+from models.world import DropFootprint, FireWorld
 
 from .durations import TeamModel, _start, choose_tanker
 from .encoding import KnownFire, MapSpec, ObservationInput, TankerInfo

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sitl.scenario import ScenarioError, load_scenario
+from contracts.scenario import ScenarioError, load_scenario
 
 from .api import PolicyError, load_policy
 from .core import FirefightCore

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from sitl.scenario import ScenarioError, load_scenario, scenario_to_dict
+from contracts.scenario import ScenarioError, load_scenario, scenario_to_dict
 
 from .api import PolicyError, SartsaPolicy, save_checkpoint
 from .core import EnvConfig, FirefightCore

@@ -64,11 +64,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _config(args, scenario):
-    from .mavlink_vehicle import parse_udp_url
+    from contracts.links import parse_link_url
+
     from .referee import DEFAULT_ZENOH_CONNECT
     from .runner import RunnerConfig
 
-    outs = tuple(parse_udp_url(u) for u in (args.mavlink_out or ["udp:127.0.0.1:14550"]))
+    outs = tuple(parse_link_url(u, ("udp", "udpout")).address for u in (args.mavlink_out or ["udp:127.0.0.1:14550"]))
     if args.base_port is not None and args.base_port != 0 and not 1024 <= args.base_port <= 65000:
         raise ValueError(f"--base-port {args.base_port} must be 0 or in 1024..65000")
     if args.max_sim_time is not None and not args.max_sim_time > 0:
@@ -97,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(asctime)s %(name)s %(levelname)s: %(message)s")
-    from .scenario import ScenarioError, load_scenario
+    from contracts.scenario import ScenarioError, load_scenario
 
     try:
         scenario = load_scenario(args.scenario)

@@ -3,7 +3,7 @@
 A gimbal-stabilised nadir camera with half-angle ``alpha`` (``scouts.camera_half_angle_deg``)
 at height ``h`` above the flat ground sees the disc of radius ``h tan(alpha)`` under the scout.
 Each frame, every live spot inside that disc is detected with ``detection_probability``; a
-detection carries the measurement model of :mod:`estimators.measurement` (written once there:
+detection carries the measurement model of :mod:`models.camera` (written once there:
 per-axis looking angles plus direct noisy R, U, theta, intensity) with the scenario's noise
 (``angle_noise_rad``, ``r_noise``, ``u_noise``, ``theta_noise_rad``). False detections arrive as
 a Poisson process of ``clutter_rate_per_s`` per scout, uniform over the footprint.
@@ -24,18 +24,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from estimators.measurement import Detection, MeasurementNoise, simulate_clutter, simulate_detection
+from contracts.scenario import Scenario
+from models.camera import Detection, MeasurementNoise, footprint_radius_m, simulate_clutter, simulate_detection
 
-from .scenario import Scenario
-
-__all__ = ["Camera", "CameraFrame", "footprint_radius_m"]
+__all__ = ["Camera", "CameraFrame"]
 
 _MIN_HEIGHT_M = 1.0
-
-
-def footprint_radius_m(height_m: float, half_angle_deg: float) -> float:
-    """Radius of the ground disc a nadir camera sees from ``height_m``."""
-    return max(height_m, 0.0) * math.tan(math.radians(half_angle_deg))
 
 
 @dataclass(frozen=True)

@@ -38,11 +38,11 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
-from .dialect import mavlink as mav
-from .geo import LocalFrame
-from .vehicle_api import CopterMode, MavResult, MissionItem, PlaneMode
+from contracts.dialect import mavlink as mav
+from contracts.vehicle import CopterMode, MavResult, MissionItem, PlaneMode
+from models.geo import LocalFrame
 
-__all__ = ["MavlinkVehicle", "parse_udp_url", "EndpointStats", "default_intervals_s"]
+__all__ = ["MavlinkVehicle", "EndpointStats", "default_intervals_s"]
 
 log = logging.getLogger(__name__)
 
@@ -100,25 +100,6 @@ def default_intervals_s() -> dict[int, float]:
         mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
         mav.MAVLINK_MSG_ID_HOME_POSITION: 5.0,
     }
-
-
-def parse_udp_url(url: str) -> tuple[str, int]:
-    """``udp:HOST:PORT`` (also ``udpout:``, ``udp://``) -> ``(host, port)``; ValueError says why."""
-    s = url.strip()
-    for prefix in ("udpout://", "udp://", "udpout:", "udp:"):
-        if s.startswith(prefix):
-            s = s[len(prefix):]
-            break
-    else:
-        raise ValueError(f"MAVLink URL {url!r} must look like udp:HOST:PORT")
-    host, sep, port_s = s.rpartition(":")
-    if not sep or not host or not port_s.isdigit() or not 0 < int(port_s) < 65536:
-        raise ValueError(f"MAVLink URL {url!r} must look like udp:HOST:PORT with a port in 1..65535")
-    try:
-        socket.getaddrinfo(host, int(port_s), socket.AF_INET, socket.SOCK_DGRAM)
-    except socket.gaierror as exc:
-        raise ValueError(f"MAVLink URL {url!r}: cannot resolve host {host!r} ({exc.strerror})") from None
-    return host, int(port_s)
 
 
 def _vehicle_home(vehicle):

@@ -1,9 +1,9 @@
 """The referee: ground truth and score events of a SITL run, on Zenoh only.
 
-The referee reads the :class:`~sitl.world.FireWorld` (truth) and the cameras' footprints and
+The referee reads the :class:`~models.world.FireWorld` (truth) and the cameras' footprints and
 publishes, as JSON objects with sim time ``t`` (``allow_nan=False``):
 
-* ``firefight/truth/fires`` (TRUTH_FIRES, mission/topics.py) every ``truth_period_s`` sim seconds;
+* ``firefight/truth/fires`` (TRUTH_FIRES, contracts/topics.py) every ``truth_period_s`` sim seconds;
 * ``firefight/truth/events`` (TRUTH_EVENT) for each ``ignite``, ``out``, ``drop`` of the world, and
   once each ``all_found`` (every live spot has been inside some scout's camera footprint at a
   frame -- whether or not the detection succeeded: what the camera *could* see is truth the
@@ -20,63 +20,24 @@ If Zenoh cannot start at all, the run goes on without a referee channel (logged 
 
 from __future__ import annotations
 
-import json
 import logging
 
-from .world import FireEvent, FireWorld
+from contracts.bus import GROUND_STATION_ENDPOINT, Bus
+from contracts.topics import KEY_TRUTH_EVENTS, KEY_TRUTH_FIRES
+from models.world import FireEvent, FireWorld
 
-# The referee's Zenoh keys (ARCHITECTURE.md). They are spelled here rather than imported from
-# mission.topics so the simulator never imports the ground station; a test checks both agree.
-KEY_TRUTH_FIRES = "firefight/truth/fires"
-KEY_TRUTH_EVENTS = "firefight/truth/events"
-
-__all__ = ["Referee", "ZenohBus", "DEFAULT_ZENOH_CONNECT", "truth_fires_payload"]
+__all__ = ["Referee", "open_referee_bus", "DEFAULT_ZENOH_CONNECT", "truth_fires_payload"]
 
 log = logging.getLogger(__name__)
 
-DEFAULT_ZENOH_CONNECT = "tcp/127.0.0.1:7447"
+DEFAULT_ZENOH_CONNECT = GROUND_STATION_ENDPOINT
 
 
-class ZenohBus:
-    """A Zenoh peer session that publishes JSON; ``publish`` never raises."""
-
-    def __init__(self, connect: list[str] | None = None, listen: list[str] | None = None,
-                 multicast_scouting: bool = False):
-        import zenoh
-
-        conf = zenoh.Config()
-        conf.insert_json5("mode", '"peer"')
-        conf.insert_json5("connect/endpoints", json.dumps(list(connect or [])))
-        conf.insert_json5("listen/endpoints", json.dumps(list(listen or ["tcp/127.0.0.1:0"])))
-        conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(multicast_scouting)))
-        # never block at start-up for a peer that is not there yet; keep retrying in the background
-        conf.insert_json5("connect/timeout_ms", '{"router": -1, "peer": -1, "client": 0}')
-        conf.insert_json5("connect/exit_on_failure", '{"router": false, "peer": false, "client": true}')
-        conf.insert_json5("connect/retry", '{"period_init_ms": 250, "period_max_ms": 2000, '
-                                           '"period_increase_factor": 2}')
-        self.session = zenoh.open(conf)
-        self._pubs = {}
-        self.n_published = 0
-        self.n_errors = 0
-
-    def publish(self, key: str, obj: dict) -> None:
-        try:
-            payload = json.dumps(obj, allow_nan=False, separators=(",", ":"))
-            pub = self._pubs.get(key)
-            if pub is None:
-                pub = self._pubs[key] = self.session.declare_publisher(key)
-            pub.put(payload)
-            self.n_published += 1
-        except Exception as exc:  # a NaN in truth or a closed session: log, count, go on
-            self.n_errors += 1
-            if self.n_errors <= 3:
-                log.warning("referee: cannot publish on %s: %s", key, exc)
-
-    def close(self) -> None:
-        try:
-            self.session.close()
-        except Exception:  # closing twice or during interpreter exit
-            pass
+def open_referee_bus(connect: list[str] | None = None, listen: list[str] | None = None) -> Bus:
+    """The referee's Zenoh peer: connects to the ground station (retrying), listens on an
+    OS-chosen port, refuses (and counts) a truth sample with a NaN."""
+    return Bus(listen=list(listen or ["tcp/127.0.0.1:0"]), connect=list(connect or []),
+               retry_connect=True, nan_to_null=False)
 
 
 def truth_fires_payload(world: FireWorld) -> dict:
@@ -95,7 +56,7 @@ def truth_fires_payload(world: FireWorld) -> dict:
 class Referee:
     """Scores a run from truth; ``bus`` may be None (then it only keeps the score)."""
 
-    def __init__(self, world: FireWorld, bus: ZenohBus | None = None, truth_period_s: float = 1.0):
+    def __init__(self, world: FireWorld, bus: Bus | None = None, truth_period_s: float = 1.0):
         self.world = world
         self.bus = bus
         self.truth_period_s = float(truth_period_s)

@@ -26,12 +26,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from contracts.bus import Bus
+from contracts.scenario import Scenario
+from models.geo import LocalFrame
+from models.world import FireWorld
+
 from .camera import Camera
-from .geo import LocalFrame
 from .mavlink_vehicle import MavlinkVehicle
-from .referee import DEFAULT_ZENOH_CONNECT, Referee, ZenohBus
-from .scenario import Scenario
-from .world import FireWorld
+from .referee import DEFAULT_ZENOH_CONNECT, Referee, open_referee_bus
 
 __all__ = ["RunnerConfig", "SitlRunner", "DEFAULT_MAVLINK_OUT"]
 
@@ -94,9 +96,9 @@ class SitlRunner:
         self._socks = {ep.fileno(): ep for ep in self.endpoints}
         self.stop_event = threading.Event()
 
-    def _open_bus(self) -> ZenohBus | None:
+    def _open_bus(self) -> Bus | None:
         try:
-            return ZenohBus(list(self.config.zenoh_connect), list(self.config.zenoh_listen))
+            return open_referee_bus(list(self.config.zenoh_connect), list(self.config.zenoh_listen))
         except Exception as exc:  # no Zenoh: fly without a referee channel
             log.warning("referee: Zenoh unavailable (%s); truth is not published", exc)
             return None

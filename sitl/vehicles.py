@@ -18,16 +18,19 @@ import math
 
 import numpy as np
 
+from contracts.scenario import Scenario
+from contracts.vehicle import CopterMode, MissionItem, PlaneMode
+from models.aircraft import drop_footprint, holding_radius_m
+from models.geo import LocalFrame
+
 from .autopilot.copter import CopterAutopilot
-from .autopilot.guidance import NavState, clip, drop_footprint
+from .autopilot.guidance import NavState, clip
 from .autopilot.plane import PlaneAutopilot
 from .battery import Battery, BatteryConfig
-from .geo import LocalFrame
 from .jsbsim_props import FT_M, KG_LBS, Nodes, P, load_fdm, quiet_stdio, scout_model_dir, tanker_model_dir
-from .scenario import Scenario
-from .vehicle_api import CopterMode, MissionItem, PlaneMode, VehicleEvent
+from .vehicle_api import VehicleEvent
 
-__all__ = ["ScoutVehicle", "TankerVehicle", "make_team", "holding_radius_m", "SCOUT_REST_AGL_M"]
+__all__ = ["ScoutVehicle", "TankerVehicle", "make_team", "SCOUT_REST_AGL_M"]
 
 #: F450 CG height above ground when resting on its gear (measured: 0.4944 ft).
 SCOUT_REST_AGL_M = 0.4944 * FT_M
@@ -415,7 +418,7 @@ class TankerVehicle(_JSBSimVehicle):
             "AIRSPEED_CRUISE": tk.cruise_speed_m_s, "TRIM_ARSPD_CM": tk.cruise_speed_m_s * 100.0,
             "ARSPD_FBW_MIN": tk.v_min_m_s, "ARSPD_FBW_MAX": tk.v_max_m_s, "LIM_ROLL_CD": tk.bank_max_deg * 100.0,
             "ALT_HOLD_RTL": tk.altitude_m * 100.0, "TRIM_THROTTLE": round(100.0 * trim_thr, 1),
-            "WP_LOITER_RAD": holding_radius_m(tk),
+            "WP_LOITER_RAD": holding_radius_m(tk.cruise_speed_m_s, tk.bank_max_deg),
         }
         ap = PlaneAutopilot(frame, scenario.sim.autopilot_rate_hz, home, {**from_scenario, **(params or {})})
         ap.tgt_alt = u
@@ -526,13 +529,6 @@ def _trim(fdm, nodes: Nodes) -> float:
         return 0.5
 
 
-def holding_radius_m(tankers) -> float:
-    """Loiter radius of a tanker: 600 m or 15 % above its minimum turn radius at cruise, if larger."""
-    v = tankers.cruise_speed_m_s
-    r_min = v * v / (9.80665 * math.tan(math.radians(tankers.bank_max_deg)))
-    return float(max(600.0, math.ceil(1.15 * r_min / 10.0) * 10.0))
-
-
 def make_team(scenario: Scenario) -> list:
     """The scenario's vehicles: scouts (sysid 1..S) on the ground at home, then tankers airborne."""
     team: list = []
@@ -546,7 +542,7 @@ def make_team(scenario: Scenario) -> list:
     tk = scenario.tankers
     if tk.count:
         ce, cn = scenario.site.airbase_e_m, scenario.site.airbase_n_m
-        radius = holding_radius_m(tk)
+        radius = holding_radius_m(tk.cruise_speed_m_s, tk.bank_max_deg)
         for i in range(tk.count):
             # evenly spaced on the airbase's holding circle, flying it clockwise
             ang = 2.0 * math.pi * i / tk.count

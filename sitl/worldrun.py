@@ -8,8 +8,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .scenario import ScenarioError, load_scenario
-from .world import FireWorld
+from contracts.scenario import ScenarioError, load_scenario
+from models.world import FireWorld
 
 __all__ = ["main"]
 

@@ -16,7 +16,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Ellipse, Polygon, Rectangle  # noqa: E402
 
-from mission import topics  # noqa: E402
+from contracts import topics  # noqa: E402
 from mission.analyze.metrics import (  # noqa: E402
     TruthIndex,
     discounted_reward_curve,

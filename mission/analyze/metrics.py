@@ -48,8 +48,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mission import topics
+from contracts import topics
 from mission.logread import RunLog
+from models.camera import footprint_radius_m as camera_footprint_radius_m
 
 __all__ = ["METRICS", "MetricSpec", "TruthIndex", "compute_metrics", "match_gate_m", "track_errors",
            "footprint_radius_m", "drop_table", "service_table", "discounted_reward_curve"]
@@ -96,7 +97,7 @@ def _scenario_value(log: RunLog, table: str, name: str, default):
 
 def footprint_radius_m(log: RunLog, u_m: float) -> float:
     half = _scenario_value(log, "scouts", "camera_half_angle_deg", 35.0)
-    return max(u_m, 0.0) * math.tan(math.radians(half))
+    return camera_footprint_radius_m(u_m, half)
 
 
 def match_gate_m(log: RunLog, cov_en_m2) -> float:

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from mission import topics
+from contracts import topics
 from mission.analyze import figures
 from mission.analyze.metrics import METRICS, TruthIndex, compute_metrics, service_table, track_errors
 from mission.logread import RunLog

@@ -1,6 +1,6 @@
 """A synthetic but physically consistent mission log, for tests, benchmarks and trying the analysis.
 
-The fire truth is a real :class:`sitl.world.FireWorld` (real spread, growth, retardant drops); the
+The fire truth is a real :class:`models.world.FireWorld` (real spread, growth, retardant drops); the
 team is a scripted kinematic stand-in for the ground station: scouts sweep a lawnmower pattern
 and detect any live fire inside their camera footprint (``altitude * tan(half_angle)``) with the
 scenario's detection probability; a per-fire constant-velocity Kalman filter turns the noisy
@@ -23,11 +23,11 @@ from pathlib import Path
 
 import numpy as np
 
-from mission import topics
+from contracts import topics
+from contracts.scenario import Scenario, load_scenario, scenario_to_toml
 from mission.recorder import Recorder
-from sitl.geo import LocalFrame
-from sitl.scenario import Scenario, load_scenario, scenario_to_toml
-from sitl.world import DropFootprint, FireWorld
+from models.geo import LocalFrame
+from models.world import DropFootprint, FireWorld
 
 __all__ = ["SynthResult", "write_synthetic_run"]
 

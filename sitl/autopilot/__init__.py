@@ -2,7 +2,7 @@
 :class:`~sitl.autopilot.guidance.NavState`, no JSBSim import (``sitl.vehicles`` wires them)."""
 
 from .copter import COPTER_DEFAULT_PARAMS, CopterAutopilot
-from .guidance import NavState, drop_footprint, release_point, retardant_throw_m
+from .guidance import NavState
 from .plane import PLANE_DEFAULT_PARAMS, PlaneAutopilot
 
 __all__ = [
@@ -11,7 +11,4 @@ __all__ = [
     "PlaneAutopilot",
     "PLANE_DEFAULT_PARAMS",
     "NavState",
-    "drop_footprint",
-    "retardant_throw_m",
-    "release_point",
 ]

@@ -23,8 +23,9 @@ from __future__ import annotations
 
 import math
 
-from ..geo import LocalFrame
-from ..vehicle_api import CopterMode, MavResult, MissionItem
+from contracts.vehicle import CopterMode, MavResult, MissionItem
+from models.geo import LocalFrame
+
 from .guidance import G, MavCmd, MissionSequencer, NavState, clip, decode_item_position, sqrt_controller, wrap_pi
 
 __all__ = ["CopterAutopilot", "COPTER_DEFAULT_PARAMS", "COPTER_PARAM_RANGES", "RATE_PER_UNIT_RAD_S"]

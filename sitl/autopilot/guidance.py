@@ -12,9 +12,11 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-from ..geo import LocalFrame
-from ..vehicle_api import MavResult, MissionItem, VehicleEvent
-from ..world import DropFootprint
+from contracts.vehicle import MavResult, MissionItem
+from models.aircraft import G_M_S2
+from models.geo import LocalFrame
+
+from ..vehicle_api import VehicleEvent
 
 __all__ = [
     "G",
@@ -27,13 +29,9 @@ __all__ = [
     "ItemTarget",
     "decode_item_position",
     "MissionSequencer",
-    "retardant_throw_m",
-    "release_point",
-    "drop_footprint",
-    "RETARDANT_DRAG_TAU_S",
 ]
 
-G = 9.80665
+G = G_M_S2
 
 
 class MavCmd:
@@ -238,42 +236,3 @@ class MissionSequencer:
 
     def _mission_complete(self) -> None:  # pragma: no cover - abstract
         raise NotImplementedError
-
-
-#: Horizontal retardant velocity decays with this time constant after release (aerodynamic
-#: break-up of the liquid); see :func:`retardant_throw_m`.
-RETARDANT_DRAG_TAU_S = 1.2
-
-
-def retardant_throw_m(groundspeed_m_s: float, height_m: float, tau_s: float = RETARDANT_DRAG_TAU_S) -> float:
-    """How far ahead of the release point the retardant lands (centre of the line).
-
-    Simple model, deliberately: vertical fall as in vacuum (``t = sqrt(2 h / g)``), horizontal
-    velocity decaying as ``v exp(-t / tau)``, so the throw is ``v tau (1 - exp(-t / tau))``.
-    At 60 m/s from 120 m this is ~66 m (vacuum would say ~300 m; real drops land far shorter
-    because the load breaks up into droplets within a second or two).
-    """
-    t_fall = math.sqrt(2.0 * max(height_m, 0.0) / G)
-    return groundspeed_m_s * tau_s * (1.0 - math.exp(-t_fall / tau_s))
-
-
-def release_point(target_e_m: float, target_n_m: float, track_rad: float, groundspeed_m_s: float,
-                  height_m: float) -> tuple[float, float]:
-    """Where to release so that the retardant line is centred on the target (for mission planners:
-    put the DO_SET_SERVO right after a waypoint here, with a small acceptance radius)."""
-    throw = retardant_throw_m(groundspeed_m_s, height_m)
-    return target_e_m - throw * math.sin(track_rad), target_n_m - throw * math.cos(track_rad)
-
-
-def drop_footprint(e_m, n_m, height_m, ve_m_s, vn_m_s, length_m, width_m) -> DropFootprint:
-    """The retardant line of a release at ``(e, n)``, ``height_m`` above ground, moving at ``v``."""
-    gs = math.hypot(ve_m_s, vn_m_s)
-    track = math.atan2(ve_m_s, vn_m_s) if gs > 0.5 else 0.0
-    throw = retardant_throw_m(gs, height_m)
-    return DropFootprint(
-        center_e_m=e_m + throw * math.sin(track),
-        center_n_m=n_m + throw * math.cos(track),
-        heading_rad=track,
-        length_m=length_m,
-        width_m=width_m,
-    )

@@ -27,8 +27,9 @@ from __future__ import annotations
 
 import math
 
-from ..geo import LocalFrame
-from ..vehicle_api import DROP_SERVO_CHANNEL, DROP_SERVO_PWM_RELEASE, MavResult, MissionItem, PlaneMode
+from contracts.vehicle import DROP_SERVO_CHANNEL, DROP_SERVO_PWM_RELEASE, MavResult, MissionItem, PlaneMode
+from models.geo import LocalFrame
+
 from .guidance import G, MavCmd, MissionSequencer, NavState, clip, decode_item_position, l1_lateral_accel, wrap_pi
 
 __all__ = ["PlaneAutopilot", "PLANE_DEFAULT_PARAMS", "PLANE_PARAM_RANGES"]

@@ -12,11 +12,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from estimators.measurement import MeasurementNoise, initial_state_from_detection, simulate_detection, wrap_angle
+from contracts.scenario import load_scenario
 from estimators.process import ProcessNoise, batch_predict
 from estimators.tracker import _det_arrays, batch_innovation, batch_update
-from sitl.scenario import load_scenario
-from sitl.world import FireWorld
+from models.camera import MeasurementNoise, initial_state_from_detection, simulate_detection, wrap_angle
+from models.world import FireWorld
 
 SCENARIO = load_scenario("paper")
 K = SCENARIO.fire.spread_scale_m_s

@@ -94,7 +94,7 @@ def test_speed_quantile_is_exceeded_with_probability_alpha(alpha):
 def test_speed_quantile_against_posterior_sampling(r_sd, u_sd):
     """Sample (R, U) from the Gaussian posterior itself: P(speed > zeta) vs alpha."""
     rng = np.random.default_rng(13)
-    from sitl.fire_dynamics import spread_rate
+    from models.fire import spread_rate
     for r, u in [(6.0, 5.0), (3.0, 8.0), (9.0, 2.0)]:
         P = np.diag([1.0, 1.0, r_sd**2, u_sd**2, 0.01])
         P[2, 3] = P[3, 2] = 0.3 * r_sd * u_sd

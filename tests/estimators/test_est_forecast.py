@@ -11,9 +11,9 @@ from scipy.integrate import solve_ivp
 from scipy.stats import chi2
 
 from estimators import FirespotEKF, FirespotTracker, ProcessNoise, TrackerConfig
-from estimators.measurement import measurement_jacobian, simulate_detection
 from estimators.process import batch_predict, process_jacobian
-from sitl.world import SpotTruth
+from models.camera import measurement_jacobian, simulate_detection
+from models.world import SpotTruth
 
 QD = ProcessNoise.from_scenario(SCENARIO)
 QBIG = ProcessNoise(0.05, 1e-3, 2e-3, 1e-4)

@@ -12,7 +12,6 @@ import scipy.linalg
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from estimators.measurement import measure, measurement_jacobian
 from estimators.process import (
     ProcessNoise,
     batch_velocity_and_jacobian,
@@ -21,6 +20,7 @@ from estimators.process import (
     process_noise,
     velocity,
 )
+from models.camera import measure, measurement_jacobian
 
 K = 1.0 / 60.0
 N_EX = int(os.environ.get("EST_HYPOTHESIS_EXAMPLES", "200"))

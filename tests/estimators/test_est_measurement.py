@@ -15,7 +15,7 @@ from estimators import (
     simulate_detection,
     simulate_scan,
 )
-from estimators.measurement import literal_angles, measure, measurement_jacobian, measurement_residual, wrap_angle
+from models.camera import literal_angles, measure, measurement_jacobian, measurement_residual, wrap_angle
 
 NOISE = MeasurementNoise(0.01, 0.5, 0.5, 0.1)
 SPOT = SimpleNamespace(x_m=130.0, y_m=95.0, r=6.0, u=5.0, theta_rad=3.1, intensity_kw_m=700.0)

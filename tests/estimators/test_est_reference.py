@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from estimators import Detection, FirespotEKF, FirespotTracker, MeasurementNoise, ProcessNoise, TrackerConfig
-from estimators.measurement import initial_state_from_detection, simulate_detection
-from sitl.world import SpotTruth
+from models.camera import initial_state_from_detection, simulate_detection
+from models.world import SpotTruth
 
 K = 1.0 / 60.0
 QN = ProcessNoise(0.02, 2e-4, 3e-4, 4e-5)

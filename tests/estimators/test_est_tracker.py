@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
+from contracts.scenario import load_scenario
 from estimators import Detection, FirespotTracker, MeasurementNoise, TrackerConfig, simulate_clutter, simulate_detection
-from sitl.fire_dynamics import spread_velocity
-from sitl.scenario import load_scenario
-from sitl.world import SpotTruth
+from models.fire import spread_velocity
+from models.world import SpotTruth
 
 SC = load_scenario("test")
 NOISE = MeasurementNoise.from_scenario(SC)
@@ -234,7 +234,7 @@ def test_end_to_end_sweep_over_the_world_model():
     """A scout sweeps the test map (lawnmower at 40 m, 10 m/s, 1 frame/s, Pd 0.95, 0.5 clutter/s): every
     world fire ends up as one confirmed track whose 99.9% ellipse holds the truth; no others."""
     from estimators import simulate_scan
-    from sitl.world import FireWorld
+    from models.world import FireWorld
 
     sc = load_scenario("test")
     world = FireWorld(sc, seed=2)

@@ -17,7 +17,7 @@ from collections import Counter
 
 import pytest
 
-from mission.dialect import mavlink
+from contracts.dialect import mavlink
 
 PY = sys.executable
 SPEEDUP = "30"

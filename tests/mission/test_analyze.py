@@ -28,7 +28,7 @@ from mission.analyze.__main__ import main as analyze_main
 from mission.analyze.metrics import METRICS
 from mission.analyze.synthlog import write_synthetic_run
 from mission.logread import LogError, read_run
-from sitl.world import DropFootprint, FireWorld
+from models.world import DropFootprint, FireWorld
 
 REPO = Path(__file__).resolve().parents[2]
 

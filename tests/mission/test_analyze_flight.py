@@ -30,8 +30,8 @@ from test_analyze import (
     reference,
 )
 
+from contracts.scenario import load_scenario
 from mission.analyze.__main__ import main as analyze_main
-from sitl.scenario import load_scenario
 
 REPO = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.skipif(importlib.util.find_spec("mission.ground_station") is None,

@@ -22,6 +22,29 @@ def _gs(*args, timeout=60):
                           timeout=timeout)
 
 
+#: Runs the ground station with every simulator module made unimportable, and lists at exit any
+#: simulator module that got loaded anyway (a caught ImportError must not hide one).
+_NO_SIMULATOR = """
+import atexit, runpy, sys
+SIM = ("sitl", "models.world", "policy.env", "policy.core")
+def _is_sim(name):
+    return any(name == s or name.startswith(s + ".") for s in SIM)
+class NoSimulator:
+    def find_spec(self, name, path=None, target=None):
+        if _is_sim(name):
+            raise ImportError(f"the ground station imported simulator module {name}")
+sys.meta_path.insert(0, NoSimulator())
+atexit.register(lambda: print("SIM-MODULES " + ",".join(sorted(m for m in sys.modules if _is_sim(m))),
+                              file=sys.stderr))
+sys.argv = ["mission.ground_station", *sys.argv[1:]]
+runpy.run_module("mission.ground_station", run_name="__main__", alter_sys=True)
+"""
+
+
+def _gs_without_simulator(*args, timeout=60):
+    return subprocess.run([PY, "-c", _NO_SIMULATOR, *args], capture_output=True, text=True, timeout=timeout)
+
+
 @pytest.mark.parametrize("args, needle", [
     (["--sitl", "--scenario", "no_such_scenario"], "no_such_scenario"),
     (["--sitl", "--scenario", "test", "--policy", "egreedy:3"], "egreedy"),
@@ -107,17 +130,19 @@ def _outside_sitl(speedup: str, *extra: str):
 
 
 def test_mavlink_url_flies_vehicles_that_are_already_up(tmp_path, tcp_port):
-    """Without --sitl: the SITL is started by someone else; we join with --mavlink and fly."""
+    """Without --sitl: the SITL is started by someone else; we join with --mavlink and fly, with
+    the shipped learned policy and no simulator module importable in the ground station."""
     sitl, udp = _outside_sitl("20", "--zenoh-connect", f"tcp/127.0.0.1:{tcp_port}")
     try:
         assert "SITL ready" in sitl.stdout.readline()
-        r = _gs("--mavlink", f"udpin:127.0.0.1:{udp}", "--scenario", "test", "--policy", "myopic",
+        r = _gs_without_simulator("--mavlink", f"udpin:127.0.0.1:{udp}", "--scenario", "test", "--policy", "sartsa",
                 "--max-sim-time", "200", "--log-dir", str(tmp_path), "--zenoh-listen", f"tcp/127.0.0.1:{tcp_port}",
                 "--summary-json", str(tmp_path / "s.json"), timeout=120)
     finally:
         sitl.send_signal(signal.SIGINT)
         sitl.wait(20)
     assert r.returncode == 0, r.stderr[-1500:]
+    assert "SIM-MODULES \n" in r.stderr or r.stderr.rstrip().endswith("SIM-MODULES"), r.stderr[-800:]
     s = json.loads((tmp_path / "s.json").read_text())
     assert s["reason"] in ("max sim time",) or s["reason"].startswith("all fires out")
     assert s["decisions"] >= 2 and s["t"] >= 200.0

@@ -7,12 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from mission.core import drop_run, mission_items, release_lead_m
+from contracts.scenario import load_scenario
+from contracts.vehicle import DROP_SERVO_CHANNEL, DROP_SERVO_PWM_RELEASE
+from mission.core import drop_run, mission_items
 from mission.sweep import SweepPlan
+from models.aircraft import retardant_throw_m as release_lead_m
+from models.geo import LocalFrame
 from planner.types import DropPoint
-from sitl.geo import LocalFrame
-from sitl.scenario import load_scenario
-from sitl.vehicle_api import DROP_SERVO_CHANNEL, DROP_SERVO_PWM_RELEASE
 
 
 def test_release_lead_matches_a_numerical_fall_with_drag():
@@ -98,8 +99,8 @@ def test_release_estimate_moves_the_last_report_onto_the_release_line():
     the estimate is the crossing (position and time), the footprint one throw further on."""
     from types import SimpleNamespace
 
+    from contracts.scenario import load_scenario
     from mission.core import MissionCore
-    from sitl.scenario import load_scenario
 
     sc = load_scenario("test")
     h = math.radians(70.0)

@@ -18,13 +18,13 @@ from pathlib import Path
 
 from mcap.reader import make_reader
 
-from mission import topics
+from contracts import topics
+from contracts.dialect import mavlink
+from contracts.scenario import load_scenario
 from mission.actuator import RecordingActuator
 from mission.core import MissionCore
-from mission.dialect import mavlink
 from mission.planning import PlannerBridge
 from mission.policies import resolve_policy
-from sitl.scenario import load_scenario
 
 
 def _read_mcap(run_dir: Path):

@@ -9,9 +9,10 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 from scripted_vehicle import ScriptedVehicle
 
-from mission.link import CommandError, FleetLink, LinkError, MissionUploadError, parse_udp_url
-from sitl.geo import LocalFrame
-from sitl.vehicle_api import DROP_SERVO_CHANNEL, DROP_SERVO_PWM_RELEASE, MissionItem
+from contracts.links import LinkUrlError, parse_link_url
+from contracts.vehicle import DROP_SERVO_CHANNEL, DROP_SERVO_PWM_RELEASE, MissionItem
+from mission.link import CommandError, FleetLink, LinkError, MissionUploadError
+from models.geo import LocalFrame
 
 FRAME = LocalFrame(-35.0, 149.0, 584.0)
 
@@ -193,5 +194,7 @@ def test_bad_datagrams_are_counted_not_fatal(link, vehicles):
 
 @pytest.mark.parametrize("url", ["udp:host", "udp:1.2.3.4:notaport", "udp:1.2.3.4:70000"])
 def test_bad_urls_raise_link_error(url):
+    with pytest.raises(LinkUrlError):
+        parse_link_url(url)
     with pytest.raises(LinkError):
-        parse_udp_url(url)
+        FleetLink(url, FRAME)

@@ -16,8 +16,8 @@ from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader, make_reader
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from mission import topics
-from mission.bus import Bus, BusError
+from contracts import topics
+from contracts.bus import Bus, BusError
 from mission.recorder import Recorder
 
 PY = sys.executable

@@ -15,7 +15,7 @@ import pytest
 import zenoh
 from mcap.reader import make_reader
 
-from mission import topics
+from contracts import topics
 from mission.analyze.synthlog import write_synthetic_run
 from mission.replay import ReplaySample, load_samples, main, replay, zenoh_key_of_topic
 

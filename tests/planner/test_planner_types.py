@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
+from contracts.scenario import load_scenario
 from planner import LinearGaussianTarget, PlannerConfig, PlannerTarget, TankerState
 from planner.types import G_M_S2
-from sitl.scenario import load_scenario
 
 
 def _target(rng, **kw):

@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
+from contracts.scenario import load_scenario
+from models.world import FireWorld
 from planner import PlannerConfig, PlannerTarget, TankerState, allocate, build_waypoint_list
-from sitl.scenario import load_scenario
-from sitl.world import FireWorld
 
 estimators = pytest.importorskip("estimators")
 

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from contracts.scenario import load_scenario
 from policy import PolicyError, load_policy
 from policy.api import DEFAULT_CHECKPOINT
 from policy.baselines import CoopGreedy, EpsilonGreedy, Myopic
@@ -14,7 +15,6 @@ from policy.evaluate import add_stats, evaluate, run_sweep, write_report
 from policy.evaluate import main as evaluate_main
 from policy.stats import compare_groups, holm
 from policy.train import main as train_main
-from sitl.scenario import load_scenario
 
 
 def test_specs_build_the_named_policies():

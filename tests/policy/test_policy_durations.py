@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
+from contracts.scenario import load_scenario
 from policy.durations import TeamModel, planner_available, service_time_bound, service_time_bounds
 from policy.encoding import TankerInfo
-from sitl.scenario import load_scenario
 
 TEAM = TeamModel.from_scenario(load_scenario("paper"))
 

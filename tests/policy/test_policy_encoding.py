@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from contracts.scenario import load_scenario
 from policy.durations import TeamModel, exploit_duration_estimate
 from policy.encoding import (
     K_MAPS,
@@ -18,7 +19,6 @@ from policy.encoding import (
     action_options,
     encode_observation,
 )
-from sitl.scenario import load_scenario
 
 MAP = MapSpec(20, 10, 10.0)
 

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from pettingzoo.test import api_test
 
+from contracts.scenario import load_scenario
 from policy.baselines import CoopGreedy, EpsilonGreedy
 from policy.core import FirefightCore
 from policy.durations import TeamModel
 from policy.env import make_env
-from sitl.scenario import load_scenario
 
 
 @pytest.fixture(scope="module")

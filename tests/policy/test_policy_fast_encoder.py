@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 import torch
 
+from contracts.scenario import load_scenario
 from policy.baselines import EpsilonGreedy
 from policy.core import FirefightCore
 from policy.durations import TeamModel
 from policy.encoding import KnownFire, MapSpec, ObservationInput, TankerInfo
 from policy.qnet import NumpyQ, dense_forward, dense_input_rows
 from policy.sartsa import ENCODER_V2, ENCODER_V3, TrainConfig, featurize_for, featurize_reference, make_net
-from sitl.scenario import load_scenario
 
 
 def _same(a, b):

@@ -111,9 +111,9 @@ def test_factored_v2_q_all_equals_dense_forward_on_real_encodings():
 
 
 def test_shipped_v1_demo_checkpoint_still_loads_and_acts_next_to_v2():
+    from contracts.scenario import load_scenario
     from policy import load_policy
     from policy.core import FirefightCore
-    from sitl.scenario import load_scenario
 
     sc = load_scenario("demo")
     pol = load_policy("sartsa", sc)

@@ -12,17 +12,10 @@ import math
 
 import numpy as np
 
-from sitl.geo import LocalFrame
-from sitl.vehicle_api import (
-    DROP_SERVO_CHANNEL,
-    DROP_SERVO_PWM_RELEASE,
-    CopterMode,
-    MavResult,
-    MissionItem,
-    PlaneMode,
-    VehicleEvent,
-)
-from sitl.world import DropFootprint
+from contracts.vehicle import DROP_SERVO_CHANNEL, DROP_SERVO_PWM_RELEASE, CopterMode, MavResult, MissionItem, PlaneMode
+from models.geo import LocalFrame
+from models.world import DropFootprint
+from sitl.vehicle_api import VehicleEvent
 
 __all__ = ["KinematicVehicle"]
 

@@ -13,9 +13,9 @@ import time
 
 import numpy as np
 
-from sitl.dialect import mavlink as mav
-from sitl.dialect import mavutil_connection
-from sitl.vehicle_api import MissionItem
+from contracts.dialect import mavlink as mav
+from contracts.dialect import mavutil_connection
+from contracts.vehicle import MissionItem
 
 __all__ = ["Client", "LossyRelay", "SitlThread", "free_port"]
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from sitl.vehicle_api import MissionItem
+from contracts.vehicle import MissionItem
 
 
 def wp(frame, seq, cmd, e=0.0, n=0.0, alt=0.0, **kw) -> MissionItem:

@@ -13,11 +13,13 @@ import pytest
 from mavclient import free_port
 from scipy import stats
 
-from sitl.camera import Camera, CameraFrame, footprint_radius_m
-from sitl.dialect import FIRE_DETECTION_ID, mavlink
-from sitl.referee import Referee, ZenohBus, truth_fires_payload
-from sitl.scenario import load_scenario
-from sitl.world import DropFootprint, FireWorld, SpotTruth, WorldSnapshot
+from contracts.dialect import FIRE_DETECTION_ID, mavlink
+from contracts.scenario import load_scenario
+from models.camera import footprint_radius_m
+from models.world import DropFootprint, FireWorld, SpotTruth, WorldSnapshot
+from sitl.camera import Camera, CameraFrame
+from sitl.referee import Referee, truth_fires_payload
+from sitl.referee import open_referee_bus as ZenohBus
 
 
 def _spot(i, x, y):
@@ -144,7 +146,7 @@ def test_zenoh_listener_started_after_the_sitl_still_gets_truth():
 
 
 def test_dialect_regenerates_byte_for_byte():
-    from sitl.dialect.regenerate import GENERATED_PATH, generate
+    from contracts.dialect.regenerate import GENERATED_PATH, generate
 
     assert generate() == GENERATED_PATH.read_bytes()
 

@@ -8,9 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from sitl.scenario import load_scenario
-from sitl.vehicle_api import DROP_SERVO_CHANNEL, CopterMode, MavResult, PlaneMode
-from sitl.vehicles import ScoutVehicle, TankerVehicle, holding_radius_m, make_team
+from contracts.scenario import load_scenario
+from contracts.vehicle import DROP_SERVO_CHANNEL, CopterMode, MavResult, PlaneMode
+from models.aircraft import holding_radius_m
+from sitl.vehicles import ScoutVehicle, TankerVehicle, make_team
 
 pytest.importorskip("jsbsim")
 
@@ -148,7 +149,7 @@ def test_battery_follows_the_logged_throttle(scenario):
 
 
 def test_mission_items_with_non_finite_fields_do_not_break_the_flight(scenario):
-    from sitl.vehicle_api import MissionItem
+    from contracts.vehicle import MissionItem
 
     v = _airborne_scout(scenario)
     e, n = v.position_enu_m[:2]
@@ -193,7 +194,7 @@ def test_tanker_rejects_what_it_cannot_do(scenario):
 def test_rtl_over_the_airbase_reloads(scenario):
     sc = scenario.replace(**{"tankers.reload_time_s": 20.0})
     base = (sc.site.airbase_e_m, sc.site.airbase_n_m)
-    r = holding_radius_m(sc.tankers)
+    r = holding_radius_m(sc.tankers.cruise_speed_m_s, sc.tankers.bank_max_deg)
     v = TankerVehicle(2, sc, (base[0], base[1] + r, 120.0), heading_deg=90.0)
     m_full = v.mass_kg
     v.do_set_servo(DROP_SERVO_CHANNEL, 2000)
@@ -217,8 +218,9 @@ def test_demo_team_flies_together(scenario):
     assert len({tuple(np.round(p[:2])) for p in starts}) == 5
     base = np.array([demo.site.airbase_e_m, demo.site.airbase_n_m])
     d = [np.hypot(*(p[:2] - base)) for p in starts[3:]]
-    assert d == pytest.approx([holding_radius_m(demo.tankers)] * 2, abs=1.0)
-    assert np.hypot(*(starts[3, :2] - starts[4, :2])) > holding_radius_m(demo.tankers)  # opposite sides
+    hold_m = holding_radius_m(demo.tankers.cruise_speed_m_s, demo.tankers.bank_max_deg)
+    assert d == pytest.approx([hold_m] * 2, abs=1.0)
+    assert np.hypot(*(starts[3, :2] - starts[4, :2])) > hold_m  # opposite sides
     for v in team[:3]:
         v.set_mode(CopterMode.GUIDED)
         v.arm(True)

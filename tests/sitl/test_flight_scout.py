@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 from mission_items import wp as _wp
 
-from sitl.geo import LocalFrame
-from sitl.scenario import load_scenario
-from sitl.vehicle_api import CopterMode, MavResult, SimVehicle
+from contracts.scenario import load_scenario
+from contracts.vehicle import CopterMode, MavResult
+from models.geo import LocalFrame
+from sitl.vehicle_api import SimVehicle
 from sitl.vehicles import ScoutVehicle
 
 pytest.importorskip("jsbsim")

@@ -10,12 +10,13 @@ import numpy as np
 import pytest
 from mission_items import wp as _wp
 
-from sitl.autopilot.guidance import retardant_throw_m
-from sitl.geo import LocalFrame
-from sitl.scenario import load_scenario
-from sitl.vehicle_api import DROP_SERVO_CHANNEL, DROP_SERVO_PWM_RELEASE, MavResult, PlaneMode, SimVehicle
-from sitl.vehicles import TankerVehicle, holding_radius_m, make_team
-from sitl.world import FireWorld
+from contracts.scenario import load_scenario
+from contracts.vehicle import DROP_SERVO_CHANNEL, DROP_SERVO_PWM_RELEASE, MavResult, PlaneMode
+from models.aircraft import holding_radius_m, retardant_throw_m
+from models.geo import LocalFrame
+from models.world import FireWorld
+from sitl.vehicle_api import SimVehicle
+from sitl.vehicles import TankerVehicle, make_team
 
 pytest.importorskip("jsbsim")
 
@@ -47,7 +48,7 @@ def test_team_layout_and_holding_pattern(scenario):
     assert tk.armed and tk.landed_state == 2 and tk.custom_mode == PlaneMode.LOITER
     assert tk.loads_remaining == scenario.tankers.capacity_drops
     c = np.array([scenario.site.airbase_e_m, scenario.site.airbase_n_m])
-    r = holding_radius_m(scenario.tankers)
+    r = holding_radius_m(scenario.tankers.cruise_speed_m_s, scenario.tankers.bank_max_deg)
     tr = _fly(tk, 90.0)
     late = tr[tr[:, 0] > 40.0]
     radius = np.hypot(late[:, 1] - c[0], late[:, 2] - c[1])
@@ -182,7 +183,8 @@ def test_full_sortie_four_drops_then_rtl_and_reload(scenario):
     sc = scenario.replace(**{"tankers.reload_time_s": 30.0})
     frame = LocalFrame.from_site(sc.site)
     base = (sc.site.airbase_e_m, sc.site.airbase_n_m)
-    v = TankerVehicle(2, sc, (base[0], base[1] + holding_radius_m(sc.tankers), 120.0), heading_deg=90.0)
+    hold_m = holding_radius_m(sc.tankers.cruise_speed_m_s, sc.tankers.bank_max_deg)
+    v = TankerVehicle(2, sc, (base[0], base[1] + hold_m, 120.0), heading_deg=90.0)
     items = [_wp(frame, 0, 16, *base, 0.0)]
     seq = 1
     for k in range(4):  # alternate east- and west-bound runs 3 km apart
@@ -209,8 +211,8 @@ def test_full_sortie_four_drops_then_rtl_and_reload(scenario):
 def test_demo_team_surveys_and_drops_on_the_demo_fires():
     """The whole demo team for ~6 sim-minutes: scouts fly AUTO lawnmower legs over the map while
     each tanker makes one drop run over a live fire; the world takes the drops."""
-    from sitl.autopilot import release_point
-    from sitl.vehicle_api import CopterMode
+    from contracts.vehicle import CopterMode
+    from models.aircraft import release_point
 
     sc = load_scenario("demo")
     frame = LocalFrame.from_site(sc.site)

@@ -9,20 +9,18 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from contracts.scenario import load_scenario
+from contracts.vehicle import MissionItem
+from models.aircraft import drop_footprint, release_point, retardant_throw_m
+from models.geo import LocalFrame
 from sitl.autopilot.guidance import (
     G,
     MissionSequencer,
     decode_item_position,
-    drop_footprint,
     l1_lateral_accel,
-    release_point,
-    retardant_throw_m,
     sqrt_controller,
 )
 from sitl.battery import Battery, BatteryConfig
-from sitl.geo import LocalFrame
-from sitl.scenario import load_scenario
-from sitl.vehicle_api import MissionItem
 
 FRAME = LocalFrame(-35.363262, 149.165237, 584.0)
 

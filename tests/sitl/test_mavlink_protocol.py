@@ -13,11 +13,11 @@ import pytest
 from kinematic_vehicle import KinematicVehicle
 from mavclient import Client, LossyRelay, SitlThread, free_port
 
-from sitl.dialect import mavlink as mav
-from sitl.geo import LocalFrame
+from contracts.dialect import mavlink as mav
+from contracts.scenario import load_scenario
+from contracts.vehicle import CopterMode, MissionItem, PlaneMode
+from models.geo import LocalFrame
 from sitl.runner import RunnerConfig, SitlRunner
-from sitl.scenario import load_scenario
-from sitl.vehicle_api import CopterMode, MissionItem, PlaneMode
 
 pytestmark = pytest.mark.timeout(120)
 

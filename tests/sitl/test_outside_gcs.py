@@ -21,10 +21,10 @@ from pathlib import Path
 import pytest
 from mavclient import Client, free_port
 
-from sitl.dialect import mavlink as mav
-from sitl.geo import LocalFrame
-from sitl.scenario import load_scenario
-from sitl.vehicle_api import CopterMode, MissionItem
+from contracts.dialect import mavlink as mav
+from contracts.scenario import load_scenario
+from contracts.vehicle import CopterMode, MissionItem
+from models.geo import LocalFrame
 
 ROOT = Path(__file__).resolve().parents[2]
 BIN = Path(sys.executable).parent

@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from sitl.scenario import Scenario, ScenarioError, load_scenario, scenario_to_toml, shipped_scenarios
+from contracts.scenario import Scenario, ScenarioError, load_scenario, scenario_to_toml, shipped_scenarios
 
 
 def test_shipped_scenarios_include_paper_demo_test():
@@ -93,8 +93,10 @@ def test_cli_runs_the_world_for_real():
 
 
 def test_referee_keys_agree_with_the_ground_stations_contract():
-    import mission.topics as topics
+    import contracts.bus as bus
+    import contracts.topics as topics
     import sitl.referee as referee
 
     assert referee.KEY_TRUTH_FIRES == topics.KEY_TRUTH_FIRES
     assert referee.KEY_TRUTH_EVENTS == topics.KEY_TRUTH_EVENTS
+    assert referee.DEFAULT_ZENOH_CONNECT == bus.DEFAULT_LISTEN

@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 from mavclient import Client, free_port
 
-from sitl.dialect import mavlink as mav
-from sitl.vehicle_api import CopterMode
+from contracts.dialect import mavlink as mav
+from contracts.vehicle import CopterMode
 
 ROOT = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.timeout(120)

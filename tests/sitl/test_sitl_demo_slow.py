@@ -8,10 +8,10 @@ import time
 import pytest
 from mavclient import Client, SitlThread, free_port
 
-from sitl.dialect import mavlink as mav
+from contracts.dialect import mavlink as mav
+from contracts.scenario import load_scenario
+from contracts.vehicle import CopterMode, MissionItem
 from sitl.runner import RunnerConfig, SitlRunner
-from sitl.scenario import load_scenario
-from sitl.vehicle_api import CopterMode, MissionItem
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
 

@@ -17,13 +17,13 @@ import pytest
 import zenoh
 from mavclient import Client, SitlThread, free_port
 
-from estimators.measurement import Detection
-from sitl.autopilot.guidance import release_point
-from sitl.dialect import mavlink as mav
+from contracts.dialect import mavlink as mav
+from contracts.scenario import load_scenario
+from contracts.vehicle import DROP_SERVO_CHANNEL, DROP_SERVO_PWM_RELEASE, CopterMode, MissionItem, PlaneMode
+from models.aircraft import release_point
+from models.camera import Detection
+from models.world import FireWorld
 from sitl.runner import RunnerConfig, SitlRunner
-from sitl.scenario import load_scenario
-from sitl.vehicle_api import DROP_SERVO_CHANNEL, DROP_SERVO_PWM_RELEASE, CopterMode, MissionItem, PlaneMode
-from sitl.world import FireWorld
 
 pytestmark = pytest.mark.timeout(240)
 

@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from sitl.scenario import load_scenario
-from sitl.world import DropFootprint, FireWorld
+from contracts.scenario import load_scenario
+from models.world import DropFootprint, FireWorld
 
 
 def _c_of(r: float, u: float) -> float:
-    """FARSITE spread rate written out from the paper's text (not from sitl.fire_dynamics)."""
+    """FARSITE spread rate written out from the paper's text (not from models.fire)."""
     lb = 0.936 * math.exp(0.256 * u) + 0.461 * math.exp(-0.154 * u) - 0.397
     gb = lb * lb - 1.0
     return r * (1.0 - lb / (lb + math.sqrt(gb)))

@@ -41,7 +41,7 @@ TASK: t, tanker, task_id, status ("planned"|"uploaded"|"flying"|"drop"|"done"|"a
     release_t_s: the release point, that report moved along its velocity onto the release waypoint's
     finish line (where the autopilot releases); footprint_e_m, footprint_n_m, footprint_heading_deg:
     the retardant line's estimated centre and direction (release + throw along the ground track,
-    mission.core.release_lead_m) - the field to test fires against the drop_length_m x drop_width_m box;
+    models.aircraft.drop_footprint) - the field to test fires against the drop_length_m x drop_width_m box;
     for "done": service_time_s (dispatch -> last release)
 LINK (firefight/link): t, sysid, kind, status ("lost" | "back"), since_t (its last HEARTBEAT for "lost",
     the time it was declared lost for "back"); the core's view on sim time: no HEARTBEAT for

@@ -1,7 +1,7 @@
 """The firefight MAVLink dialect: ArduPilot's messages plus FIRE_DETECTION (id 42090).
 
 ``mavlink`` is the generated pymavlink module (``generated/firefight.py``, rebuilt by
-``python -m sitl.dialect.regenerate``). Both ends load it: the SITL vehicles to send
+``python -m contracts.dialect.regenerate``). Both ends load it: the SITL vehicles to send
 detections, the ground station to decode them. ``MAVLINK20`` is set before the import so
 pymavlink's ``mavutil`` also speaks MAVLink 2 with this dialect.
 """
@@ -14,7 +14,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 try:
     from .generated import firefight as mavlink  # noqa: E402
-except ImportError:  # only while regenerating from scratch (python -m sitl.dialect.regenerate)
+except ImportError:  # only while regenerating from scratch (python -m contracts.dialect.regenerate)
     mavlink = None
 
 FIRE_DETECTION_ID = 42090

@@ -37,6 +37,7 @@ __all__ = [
     "simulate_clutter",
     "simulate_scan",
     "literal_angles",
+    "footprint_radius_m",
 ]
 
 DIM_Z = 5
@@ -202,7 +203,7 @@ def _noisy_reading(spot, scout_enu, rng, noise):
 
 def simulate_detection(spot, scout_enu, rng: np.random.Generator, noise: MeasurementNoise, t_s: float | None = None,
                        scout_sysid: int = 0) -> Detection:
-    """A realistic detection of ``spot`` (a :class:`sitl.world.SpotTruth` or anything with ``x_m, y_m,
+    """A realistic detection of ``spot`` (a :class:`models.world.SpotTruth` or anything with ``x_m, y_m,
     r, u, theta_rad, intensity_kw_m``) seen from ``scout_enu = (e, n, height)``.
 
     Gaussian noise on each looking angle and on R, U, theta (as the filter assumes); log-normal
@@ -257,3 +258,8 @@ def literal_angles(q, scout_enu) -> np.ndarray:
     d = math.hypot(q[0] - scout_enu[0], q[1] - scout_enu[1])
     pz = scout_enu[2]
     return np.array([math.atan2(pz, d), math.atan2(d, pz)])
+
+
+def footprint_radius_m(height_m: float, half_angle_deg: float) -> float:
+    """Radius of the ground disc a nadir camera sees from ``height_m``."""
+    return max(height_m, 0.0) * math.tan(math.radians(half_angle_deg))

@@ -1,4 +1,4 @@
-"""``python -m sitl.dialect.regenerate``: rebuild ``generated/firefight.py`` from ``firefight.xml``.
+"""``python -m contracts.dialect.regenerate``: rebuild ``generated/firefight.py`` from ``firefight.xml``.
 
 The dialect includes ``ardupilotmega.xml``; that file and everything it includes are copied
 from the installed pymavlink (pinned in pyproject.toml) into a temporary directory next to
@@ -57,7 +57,7 @@ def generate() -> bytes:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m sitl.dialect.regenerate", description=__doc__)
+    ap = argparse.ArgumentParser(prog="python -m contracts.dialect.regenerate", description=__doc__)
     ap.add_argument("--check", action="store_true", help="exit 1 if the committed file differs")
     args = ap.parse_args(argv)
     data = generate()

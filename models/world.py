@@ -32,8 +32,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .fire_dynamics import fireline_intensity_kw_m, spread_rate
-from .scenario import FireConfig, MapConfig, Scenario
+from contracts.scenario import FireConfig, MapConfig, Scenario
+
+from .aircraft import DropFootprint
+from .fire import fireline_intensity_kw_m, spread_rate
 
 __all__ = [
     "DropFootprint",
@@ -82,24 +84,6 @@ def logistic_time_to_reach(i0: float, a: float, b: float, level: float) -> float
         return math.inf
     dt = math.log(ratio) / a
     return dt if dt > 0.0 else math.inf
-
-
-@dataclass(frozen=True)
-class DropFootprint:
-    """An oriented rectangle on the ground (retardant line along the tanker's track)."""
-
-    center_e_m: float
-    center_n_m: float
-    heading_rad: float  # track direction, from north towards east
-    length_m: float  # along track
-    width_m: float  # across track
-
-    def contains(self, xy: np.ndarray) -> np.ndarray:
-        xy = np.atleast_2d(np.asarray(xy, dtype=float))
-        d = xy - np.array([self.center_e_m, self.center_n_m])
-        along = d[:, 0] * math.sin(self.heading_rad) + d[:, 1] * math.cos(self.heading_rad)
-        across = d[:, 0] * math.cos(self.heading_rad) - d[:, 1] * math.sin(self.heading_rad)
-        return (np.abs(along) <= self.length_m / 2) & (np.abs(across) <= self.width_m / 2)
 
 
 @dataclass(frozen=True)
