@@ -1,0 +1,77 @@
+"""The flown mission's planner figures over seeds: ``python -m benchmarks.flown_demo [--seeds 1-5]``.
+
+Flies ``python -m mission.ground_station --sitl --scenario demo --seed S`` for each seed (the shipped
+scenario and policy, the SITL's own truth through the referee) and prints one Markdown row per
+seed plus the pooled figures: T_UB coverage (share of finished sorties whose service time stayed
+within their T_UB), drops per sortie and drop accuracy (share of drops whose footprint held a live
+fire), as the mission summary reports them. Used for issue 13's before/after table in
+docs/PLANNER.md; takes about a minute of wall time per seed on a 2-core machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+
+def _seeds(text: str) -> list[int]:
+    if "-" in text:
+        a, b = text.split("-", 1)
+        return list(range(int(a), int(b) + 1))
+    return [int(s) for s in text.split(",")]
+
+
+def fly(seed: int, scenario: str, workdir: Path) -> dict:
+    out = workdir / f"summary-{seed}.json"
+    cmd = [sys.executable, "-m", "mission.ground_station", "--sitl", "--scenario", scenario, "--seed", str(seed),
+           "--log-dir", str(workdir / "logs"), "--summary-json", str(out)]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
+    if r.returncode != 0:
+        raise RuntimeError(f"seed {seed}: exit {r.returncode}: {r.stderr[-800:]}")
+    return json.loads(out.read_text())
+
+
+def table(rows: list[dict]) -> str:
+    lines = ["| seed | fires out | time to extinguish all (s) | sorties | drops | drops/sortie | T_UB coverage | "
+             "drop accuracy |", "|---|---|---|---|---|---|---|---|"]
+    for d in rows:
+        lines.append(f"| {d['seed']} | {d['fires_out']}/{d['fires_total']} | {d['time_to_extinguish_all_s']} | "
+                     f"{d['sorties']} | {d['drops']} | {d['drops'] / max(d['sorties'], 1):.2f} | "
+                     f"{_f(d['t_ub_coverage'])} | {_f(d['drop_accuracy'])} |")
+    sorties = sum(d["sorties"] for d in rows)
+    drops = sum(d["drops"] for d in rows)
+    cov = [d["t_ub_coverage"] * d["sorties"] for d in rows if d["t_ub_coverage"] is not None]
+    acc = [d["drop_accuracy"] * d["drops"] for d in rows if d["drop_accuracy"] is not None]
+    lines.append(f"| all | {sum(d['fires_out'] for d in rows)}/{sum(d['fires_total'] for d in rows)} | | {sorties} | "
+                 f"{drops} | {drops / max(sorties, 1):.2f} | {sum(cov) / max(sorties, 1):.3f} (sortie-weighted) | "
+                 f"{sum(acc) / max(drops, 1):.3f} (drop-weighted) |")
+    return "\n".join(lines)
+
+
+def _f(x) -> str:
+    return "n/a" if x is None else f"{x:.3f}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.flown_demo", description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", default="1-5")
+    ap.add_argument("--scenario", default="demo")
+    ap.add_argument("--json", default=None, help="also write the summaries here")
+    args = ap.parse_args(argv)
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for s in _seeds(args.seeds):
+            rows.append(fly(s, args.scenario, Path(tmp)))
+            print(f"seed {s}: done", file=sys.stderr)
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=1) + "\n")
+    print(table(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
