@@ -6,9 +6,11 @@ position) amounts to; the 5-state form drops the three dead rows.
 
 Mean: ``q <- q + dt * k C(R, U) D(theta)`` (``k`` = the scenario's ``spread_scale_m_s``), R, U,
 theta constant. Noise: continuous white noise of intensities ``Qc = diag(q_pos, q_pos, q_R,
-q_U, q_theta)`` (random walks), discretised exactly for the linearised model ``A = [[0, J],
-[0, 0]]`` (``J = d qdot / d(R, U, theta)`` from :mod:`sitl.fire_dynamics`, exact derivatives,
-not the paper's Eq. 33):
+q_U, q_theta)`` (random walks). The world's fires (:mod:`sitl.world`) follow the mean law
+exactly, with no diffusion, so the shipped intensities are all 0 (docs/ESTIMATORS.md, "Process
+noise"); the random walks are kept for worlds that drift. They are discretised exactly for the
+linearised model ``A = [[0, J], [0, 0]]`` (``J = d qdot / d(R, U, theta)`` from
+:mod:`sitl.fire_dynamics`, exact derivatives, not the paper's Eq. 33):
 
     F(dt) = [[I, dt J], [0, I]]
     Q(dt) = [[q_pos dt I + dt^3/3 J Qp J^T, dt^2/2 J Qp], [dt^2/2 Qp J^T, Qp dt]]
@@ -45,12 +47,12 @@ DIM_X = 5
 
 @dataclass(frozen=True)
 class ProcessNoise:
-    """Continuous random-walk intensities (variance per second)."""
+    """Continuous random-walk intensities (variance per second); 0 = the world model's fires (no drift)."""
 
-    q_pos_m2_s: float = 0.01
-    q_r_per_s: float = 1e-4
-    q_u_per_s: float = 1e-4
-    q_theta_rad2_s: float = 1e-5
+    q_pos_m2_s: float = 0.0
+    q_r_per_s: float = 0.0
+    q_u_per_s: float = 0.0
+    q_theta_rad2_s: float = 0.0
 
     @classmethod
     def from_scenario(cls, scenario) -> ProcessNoise:

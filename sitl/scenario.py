@@ -143,10 +143,13 @@ class TankerConfig:
 
 @dataclass(frozen=True)
 class EstimatorConfig:
-    q_pos_m2_s: float = _f(0.01, 0.0, 1e6, doc="position random-walk intensity")
-    q_r_per_s: float = _f(1e-4, 0.0, 1e6, doc="R random-walk intensity")
-    q_u_per_s: float = _f(1e-4, 0.0, 1e6, doc="U random-walk intensity")
-    q_theta_rad2_s: float = _f(1e-5, 0.0, 1e6, doc="theta random-walk intensity")
+    # The EKF's process noise is the diffusion of the world's fire motion. FireWorld's spots move in
+    # straight lines with R, U, theta fixed at birth (the paper's Eq. 1-2, Sec. VI): no random motion,
+    # so every intensity is 0 (derivation in docs/ESTIMATORS.md). Raise them only for a world that drifts.
+    q_pos_m2_s: float = _f(0.0, 0.0, 1e6, doc="position random-walk intensity")
+    q_r_per_s: float = _f(0.0, 0.0, 1e6, doc="R random-walk intensity")
+    q_u_per_s: float = _f(0.0, 0.0, 1e6, doc="U random-walk intensity")
+    q_theta_rad2_s: float = _f(0.0, 0.0, 1e6, doc="theta random-walk intensity")
     gate_probability: float = _f(0.997, 0.5, 0.999999, doc="association gate (chi-square quantile)")
     confirm_hits: int = _f(3, 1, 1000, doc="detections before a track is confirmed")
     max_position_std_m: float = _f(200.0, 0.1, 1e6, doc="a track beyond this is dropped")

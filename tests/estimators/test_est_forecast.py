@@ -6,16 +6,16 @@ import math
 
 import numpy as np
 import pytest
-from _est_mc import NOISE, SCENARIO, ZERO_Q, K, run_mc
+from _est_mc import NOISE, OLD_Q, SCENARIO, SHIPPED, ZERO_Q, K, forecast_d2, run_mc
 from scipy.integrate import solve_ivp
 from scipy.stats import chi2
 
 from estimators import FirespotEKF, FirespotTracker, ProcessNoise, TrackerConfig
 from estimators.measurement import measurement_jacobian, simulate_detection
 from estimators.process import batch_predict, process_jacobian
+from sitl.scenario import load_scenario
 from sitl.world import SpotTruth
 
-QD = ProcessNoise.from_scenario(SCENARIO)
 QBIG = ProcessNoise(0.05, 1e-3, 2e-3, 1e-4)
 
 
@@ -94,35 +94,52 @@ def test_forecast_of_removed_track_is_frozen():
     np.testing.assert_array_equal(tr.position_cov_at(100.0), before)
 
 
-def _coverage(res, tau, qn, t_last):
-    Xf, Pf = batch_predict(res.X, res.P, tau, K, qn)
-    truth = res.fires.truth(t_last + tau)
-    e = Xf[:, :2] - truth[:, :2]
-    d2 = np.einsum("ri,ri->r", e, np.linalg.solve(Pf[:, :2, :2], e[:, :, None])[:, :, 0])
-    return float(np.mean(d2 <= chi2.ppf(0.95, 2)))
+_Q95 = chi2.ppf(0.95, 2)
+_MEDIAN = chi2.ppf(0.5, 2)  # 2 ln 2: the median d^2 of an honest 2-D forecast
 
 
-def test_forecast_ellipse_coverage_world_fires():
-    """2000 runs: 15 looks 2 s apart, then the 95% ellipse 300 s ahead covers the world's fire 95 +- 2%."""
-    res = run_mc(2000, 15, 2.0, ZERO_Q, seed=21, horizon_s=28.0 + 300.0)
-    cov = _coverage(res, 300.0, ZERO_Q, 28.0)
-    print(f"coverage of the 95% ellipse at tau=300 s (world fires): {cov:.4f}")
-    assert abs(cov - 0.95) <= 0.02
+@pytest.mark.parametrize("name", SHIPPED)
+def test_forecast_ellipse_coverage_in_the_shipped_configuration(name):
+    """2000 runs, 60 looks (shipped configuration, SITL truth, map bounds), then the predicted 95%
+    position ellipse 60 s and 300 s ahead covers the world's fire in 95 +- 2% of runs, and the median
+    Mahalanobis d^2 is chi2(2)'s (2 ln 2 = 1.386; a too-wide ellipse gives less, as issue 13 found)."""
+    res = run_mc(2000, 60, load_scenario(name), seed=21, horizon_s=29.5 + 300.0)
+    for tau in (60.0, 300.0):
+        d2 = forecast_d2(res, tau)
+        cov = float(np.mean(d2 <= _Q95))
+        print(f"{name} tau={tau:.0f} s: 95% ellipse coverage {cov:.4f}, median d^2 {np.median(d2):.3f}"
+              f" (honest {_MEDIAN:.3f}), mean d^2 {d2.mean():.2f}")
+        assert abs(cov - 0.95) <= 0.02
+        assert abs(np.median(d2) - _MEDIAN) <= 0.15  # ~3 standard errors of the median at 2000 runs
 
 
 def test_forecast_ellipse_coverage_noisy_model_fires():
-    """Same with truth following the scenario's process noise and the filter using that Q."""
-    res = run_mc(2000, 15, 2.0, QD, seed=22, horizon_s=28.0 + 300.0, truth_noise=QD)
-    cov = _coverage(res, 300.0, QD, 28.0)
+    """Test-only: truth drifting with OLD_Q random walks (no map edge) and the filter using that Q."""
+    res = run_mc(2000, 15, dt_s=2.0, qn=OLD_Q, seed=22, horizon_s=28.0 + 300.0, truth_noise=OLD_Q, bounded=False)
+    cov = float(np.mean(forecast_d2(res, 300.0) <= _Q95))
     print(f"coverage of the 95% ellipse at tau=300 s (noisy-model fires): {cov:.4f}")
     assert abs(cov - 0.95) <= 0.02
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("name", SHIPPED)
+@pytest.mark.parametrize("n_looks", [1, 15, 60])
+def test_forecast_ellipse_coverage_shipped_many_runs(name, n_looks):
+    """5000 runs in the shipped configuration, forecasts after 1, 15 or 60 looks, 60 s to 30 min ahead."""
+    t_last = (n_looks - 1) * 0.5
+    res = run_mc(5000, n_looks, load_scenario(name), seed=23, horizon_s=t_last + 1800.0)
+    for tau in (60.0, 300.0, 900.0, 1800.0):
+        cov = float(np.mean(forecast_d2(res, tau) <= _Q95))
+        print(f"{name} looks {n_looks} tau={tau:.0f} s: coverage {cov:.4f}")
+        assert abs(cov - 0.95) <= 0.015
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("tau", [60.0, 900.0, 1800.0])
-def test_forecast_ellipse_coverage_long_horizons(tau):
-    res = run_mc(5000, 15, 2.0, QD, seed=23, horizon_s=28.0 + tau, truth_noise=QD)
-    cov = _coverage(res, tau, QD, 28.0)
+def test_forecast_ellipse_coverage_long_horizons_noisy_model(tau):
+    """Test-only: OLD_Q random-walk truth and filter, as above, longer horizons."""
+    res = run_mc(5000, 15, dt_s=2.0, qn=OLD_Q, seed=23, horizon_s=28.0 + tau, truth_noise=OLD_Q, bounded=False)
+    cov = float(np.mean(forecast_d2(res, tau) <= _Q95))
     print(f"coverage tau={tau}: {cov:.4f}")
     assert abs(cov - 0.95) <= 0.015
 
@@ -198,8 +215,8 @@ def test_bounded_forecast_equals_step_by_step_across_the_edge():
 def test_bounded_forecast_covers_fires_that_stop_at_the_edge():
     """World fires (6x faster) that reach the map edge during the 300 s horizon: the bounded
     forecast keeps them; the unbounded one sends them off the map."""
-    sc = SCENARIO.replace(**{"fire.spread_scale_m_s": 0.1, "fire.spotting_rate_per_s": 0.0})
-    res = run_mc(2000, 15, 2.0, ZERO_Q, seed=31, horizon_s=328.0, scenario=sc, stop_after_s=28.0)
+    sc = SCENARIO.replace(**{"fire.spread_scale_m_s": 0.1, "fire.spotting_rate_per_s": 0.0})  # test-only
+    res = run_mc(2000, 15, sc, dt_s=2.0, qn=ZERO_Q, seed=31, horizon_s=328.0, stop_after_s=28.0)
     truth = res.fires.truth(328.0)
     out = {}
     for name, bounds in (("unbounded", None), ("bounded", (sc.map.width_m, sc.map.height_m))):
@@ -210,5 +227,5 @@ def test_bounded_forecast_covers_fires_that_stop_at_the_edge():
     print("edge fires, tau 300 s: RMSE m / 95%-ellipse coverage", out)
     assert out["bounded"][0] < 0.05 * out["unbounded"][0]
     assert out["unbounded"][1] < 0.2
-    # the switch happens at the *estimated* stop time, so coverage is a little below 95% with Q = 0
+    # the switch happens at the *estimated* stop time, so coverage is a little below 95% (Q = 0, as shipped)
     assert out["bounded"][1] >= 0.88

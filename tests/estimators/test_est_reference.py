@@ -9,10 +9,12 @@ import pytest
 
 from estimators import Detection, FirespotEKF, FirespotTracker, MeasurementNoise, ProcessNoise, TrackerConfig
 from estimators.measurement import initial_state_from_detection, simulate_detection
+from sitl.scenario import load_scenario
 from sitl.world import SpotTruth
 
 K = 1.0 / 60.0
-QN = ProcessNoise(0.02, 2e-4, 3e-4, 4e-5)
+QN = ProcessNoise(0.02, 2e-4, 3e-4, 4e-5)  # test-only random walks: exercise every term of Q
+SHIPPED_Q = ProcessNoise.from_scenario(load_scenario("paper"))  # all zero: the world's fires do not drift
 
 
 # ---- an independent EKF: own C(R,U), own exact derivatives, own angle model ------------------
@@ -34,7 +36,7 @@ def _c_and_grad(r, u):
     return c, 1.0 - lb / (lb + sg), -r * dfrac
 
 
-def ref_predict(x, P, dt):
+def ref_predict(x, P, dt, qn=QN):
     r, u, th = x[2], x[3], x[4]
     c, dcr, dcu = _c_and_grad(r, u)
     v = K * c * np.array([math.sin(th), math.cos(th)])
@@ -43,7 +45,7 @@ def ref_predict(x, P, dt):
     F = np.eye(5)
     F[:2, 2:] = dt * J
     # exact discretisation by numerical quadrature of Phi(s) Qc Phi(s)^T (Simpson, exact for cubics)
-    Qc = np.diag([QN.q_pos_m2_s, QN.q_pos_m2_s, QN.q_r_per_s, QN.q_u_per_s, QN.q_theta_rad2_s])
+    Qc = np.diag([qn.q_pos_m2_s, qn.q_pos_m2_s, qn.q_r_per_s, qn.q_u_per_s, qn.q_theta_rad2_s])
 
     def integrand(s):
         Ph = np.eye(5)
@@ -86,14 +88,15 @@ def _scenario_detections(seed=3, n=40):
     return dets
 
 
-def test_firespot_ekf_matches_independent_ekf():
+@pytest.mark.parametrize("qn", [QN, SHIPPED_Q], ids=["random-walks", "shipped"])
+def test_firespot_ekf_matches_independent_ekf(qn):
     dets = _scenario_detections()
-    ekf = FirespotEKF.from_detection(dets[0], K, QN)
+    ekf = FirespotEKF.from_detection(dets[0], K, qn)
     x, P = initial_state_from_detection(dets[0])
     t = dets[0].t_s
     for d in dets[1:]:
         ekf.update_detection(d)
-        x, P = ref_predict(x, P, d.t_s - t)
+        x, P = ref_predict(x, P, d.t_s - t, qn)
         x, P = ref_update(x, P, d.z, d.scout_enu, d.noise_cov)
         t = d.t_s
         np.testing.assert_allclose(ekf.x, x, rtol=0, atol=1e-9)
