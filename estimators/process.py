@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from contracts.scenario import EstimatorConfig
 from models.fire import spread_rate, spread_rate_grad, spread_velocity, spread_velocity_jacobian
 
 __all__ = [
@@ -44,15 +45,18 @@ __all__ = [
 
 DIM_X = 5
 
+#: The scenario schema holds every default once; the estimator's own defaults are read from it.
+_DEFAULTS = EstimatorConfig()
+
 
 @dataclass(frozen=True)
 class ProcessNoise:
     """Continuous random-walk intensities (variance per second); 0 = the world model's fires (no drift)."""
 
-    q_pos_m2_s: float = 0.0
-    q_r_per_s: float = 0.0
-    q_u_per_s: float = 0.0
-    q_theta_rad2_s: float = 0.0
+    q_pos_m2_s: float = _DEFAULTS.q_pos_m2_s
+    q_r_per_s: float = _DEFAULTS.q_r_per_s
+    q_u_per_s: float = _DEFAULTS.q_u_per_s
+    q_theta_rad2_s: float = _DEFAULTS.q_theta_rad2_s
 
     @classmethod
     def from_scenario(cls, scenario) -> ProcessNoise:

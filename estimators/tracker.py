@@ -41,6 +41,7 @@ from scipy.optimize import linear_sum_assignment
 from scipy.special import ndtr
 from scipy.stats import chi2
 
+from contracts.scenario import EstimatorConfig, FireConfig, ScoutConfig
 from models.camera import (
     DIM_Z,
     Detection,
@@ -58,23 +59,27 @@ __all__ = ["TrackerConfig", "FirespotTracker", "batch_innovation", "batch_update
 _BIG = 1e12
 
 
+#: Defaults that a scenario can set live once, in the scenario schema; the rest are the tracker's own.
+_EST, _SCOUT, _FIRE = EstimatorConfig(), ScoutConfig(), FireConfig()
+
+
 @dataclass(frozen=True)
 class TrackerConfig:
     """Tracker settings. :meth:`from_scenario` reads the scenario; the rest are our defaults."""
 
-    spread_scale_m_s: float = 1.0 / 60.0
+    spread_scale_m_s: float = _FIRE.spread_scale_m_s
     process_noise: ProcessNoise = field(default_factory=ProcessNoise)
     measurement_noise: MeasurementNoise = field(default_factory=MeasurementNoise)
-    gate_probability: float = 0.997
-    confirm_hits: int = 3
-    max_position_std_m: float = 200.0
-    default_altitude_m: float = 60.0
-    camera_half_angle_deg: float = 35.0
-    merge_probability: float = 0.9
-    miss_limit_tentative: int = 2
-    miss_limit_confirmed: int = 3
+    gate_probability: float = _EST.gate_probability
+    confirm_hits: int = _EST.confirm_hits
+    max_position_std_m: float = _EST.max_position_std_m
+    default_altitude_m: float = _SCOUT.altitude_m
+    camera_half_angle_deg: float = _SCOUT.camera_half_angle_deg
+    merge_probability: float = _EST.merge_probability
+    miss_limit_tentative: int = _EST.miss_limit_tentative
+    miss_limit_confirmed: int = _EST.miss_limit_confirmed
     intensity_time_constant_s: float = 30.0
-    max_lag_s: float = 1.0
+    max_lag_s: float = _EST.max_lag_s
     map_bounds_m: tuple | None = None  # (width, height); None: an unbounded plane
     removed_history: int = 1000
 

@@ -24,6 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from contracts.scenario import ScoutConfig
+
 __all__ = [
     "DIM_Z",
     "Detection",
@@ -50,14 +52,18 @@ def wrap_angle(a):
     return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
 
 
+#: The scenario schema holds the noise defaults once.
+_SCOUT = ScoutConfig()
+
+
 @dataclass(frozen=True)
 class MeasurementNoise:
     """Standard deviations of one detection's measured components."""
 
-    angle_std_rad: float = 0.01
-    r_std: float = 0.5
-    u_std: float = 0.5
-    theta_std_rad: float = 0.1
+    angle_std_rad: float = _SCOUT.angle_noise_rad
+    r_std: float = _SCOUT.r_noise
+    u_std: float = _SCOUT.u_noise
+    theta_std_rad: float = _SCOUT.theta_noise_rad
     intensity_rel_std: float = 0.1  # multiplicative (log-normal) noise of the intensity reading
 
     @classmethod
