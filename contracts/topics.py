@@ -55,6 +55,10 @@ MCAP log_time = publish_time = the payload's ``t`` (sim time) in ns.
 TRUTH_FIRES: t, n_alive, n_born, n_out, fires: [ {id, e_m, n_m, ve_m_s, vn_m_s, intensity_kw_m,
     initial_intensity_kw_m, r, u, theta_rad, parent} ]
 TRUTH_EVENT: t, kind ("ignite"|"out"|"drop"|"all_found"|"all_out"), spot_id, detail, intensity_kw_m
+    (models.world.FireEvent as is). detail: ignite "initial" | "spotting:<parent spot id>"; out
+    "retardant" (a drop put it out) | "decay" (natural burn-out); drop "c=<coefficient>". intensity_kw_m:
+    ignite the initial intensity I0; out, drop the intensity after the event. The reward
+    (models.reward.truth_history) reads parent, I0 and cause from these fields.
 MAVLINK_RECORD: t, sysid, compid, msgid, type (e.g. "HEARTBEAT"), fields (dict from to_dict()),
     raw_b64 (the packet bytes, base64)
 """
