@@ -28,10 +28,12 @@ Estimates are drawn once from these covariances (truth + noise) and then propaga
 estimated velocity, so drops can miss. Data association is perfect (the env knows which spot a
 track belongs to); burn-outs remove the track (the tracker's track death).
 
-Reward: an impulse when retardant puts a spot out, worth its share of 100 (initial intensity over
-the sum of the initial spots' intensities). A spot created by spotting takes ``f / (1 + f)`` of
-its parent's remaining share (f = spotting_intensity_fraction), so the undiscounted total is
-exactly 100 when the team puts every spot out; natural burn-out earns nothing.
+Reward: `models.reward` (the one definition, shared with the mission summary and
+mission.analyze), fed the world's events as they happen: an impulse when retardant puts a spot
+out, worth its share of 100 (initial intensity over the sum of the initial spots' intensities). A
+spot created by spotting takes ``f / (1 + f)`` of its parent's remaining share
+(f = spotting_intensity_fraction), so the undiscounted total is exactly 100 when the team puts
+every spot out; natural burn-out earns nothing.
 """
 
 from __future__ import annotations
@@ -42,6 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from models.reward import RewardLedger, discounted_sum, from_world_event
 from models.world import DropFootprint, FireWorld
 
 from .durations import TeamModel, _start, choose_tanker
@@ -144,9 +147,7 @@ class FirefightCore:
         self._heap: list = []
         self._seq = 0
         self.initial_ids = set(self.world.alive_ids())
-        i0 = {sid: self.world.initial_intensity(sid) for sid in self.initial_ids}
-        tot = sum(i0.values()) or 1.0
-        self.value = {sid: 100.0 * v / tot for sid, v in i0.items()}
+        self.ledger = RewardLedger(sc.fire.spotting_intensity_fraction)  # the reward: models.reward
         self.found_t: dict[int, float] = {}
         self.reward_log: list[tuple[float, float]] = []
         self.reward_scout: list[int] = []  # per reward_log entry: the scout whose exploit made the drop
@@ -219,23 +220,14 @@ class FirefightCore:
 
     def _scan_world_events(self) -> None:
         evs = self.world.events
-        frac = self.sc.fire.spotting_intensity_fraction
         for ev in evs[self._ev_n:]:
-            if ev.kind == "ignite" and ev.detail.startswith("spotting:"):
-                parent = int(ev.detail.split(":")[1])
-                share = self.value.get(parent, 0.0) * frac / (1.0 + frac)
-                self.value[parent] = self.value.get(parent, 0.0) - share
-                self.value[ev.spot_id] = share
-            elif ev.kind == "out":
-                if ev.detail == "retardant":
-                    r = self.value.pop(ev.spot_id, 0.0)
-                    if r > 0.0:
-                        self.reward_log.append((ev.t_s, r))
-                        self.reward_scout.append(self._drop_scout)
-                        tr = self.tracks.get(self._by_spot.get(ev.spot_id, -1))
-                        self.reward_finder.append(tr.found_by if tr is not None else -1)
-                else:
-                    self.value.pop(ev.spot_id, None)
+            imp = self.ledger.feed(from_world_event(ev))
+            if imp is not None:
+                self.reward_log.append((imp.t_s, imp.reward))
+                self.reward_scout.append(self._drop_scout)
+                tr = self.tracks.get(self._by_spot.get(ev.spot_id, -1))
+                self.reward_finder.append(tr.found_by if tr is not None else -1)
+            if ev.kind == "out":
                 if ev.spot_id in self.initial_ids and ev.spot_id not in self.found_t:
                     self.found_t[ev.spot_id] = ev.t_s  # gone before anyone saw it: nothing left to find
                 tid = self._by_spot.pop(ev.spot_id, None)
@@ -407,7 +399,7 @@ class FirefightCore:
     # ------------------------------------------------------------------ results
     def metrics(self) -> EpisodeMetrics:
         g = self.gamma
-        disc = sum(r * g**t for t, r in self.reward_log)
+        disc = discounted_sum(self.reward_log, g)
         tot = sum(r for _, r in self.reward_log)
         found_all = len(self.found_t.keys() & self.initial_ids) == len(self.initial_ids)
         t_find = max((self.found_t[s] for s in self.initial_ids), default=0.0) if found_all else self.max_t

@@ -123,3 +123,27 @@ def test_scout_becomes_idle_only_after_its_drop_and_t_ub_covers_it(test_sc):
         else:
             core.step(0)
     assert n >= 2
+
+
+@pytest.mark.parametrize("name,overrides", [
+    ("paper", {}),
+    ("demo", {"fire.spotting_rate_per_s": 3e-3, "fire.decay_lambda": 0.02}),  # children and burn-outs
+])
+def test_episode_reward_is_models_reward_of_the_worlds_own_events(name, overrides):
+    """The env earns exactly what models.reward gives for its world's event list (no copy of the rule)."""
+    from models.reward import RewardRule, discounted_reward, from_world_event, reward_impulses
+
+    sc = load_scenario(name, **overrides)
+    rule = RewardRule.from_scenario(sc)
+    core, seen = FirefightCore(sc), set()
+    for seed in range(3):
+        core.reset(seed)
+        pol, rng = EpsilonGreedy(0.3), np.random.default_rng(seed)
+        while not core.done:
+            core.step(pol.act(core.observation_input(), rng))
+        hist = [from_world_event(e) for e in core.world.events]
+        assert core.metrics().discounted_reward == discounted_reward(hist, rule)
+        assert core.reward_log == [(i.t_s, i.reward) for i in reward_impulses(hist, rule.spotting_fraction)]
+        seen |= {(e.kind, e.detail.split(":")[0]) for e in core.world.events if e.kind != "drop"}
+    if name == "demo":
+        assert {("out", "decay"), ("out", "retardant"), ("ignite", "spotting")} <= seen
