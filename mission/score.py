@@ -4,8 +4,10 @@ Truth (``firefight/truth/**``) reaches this class and the recorder only; the mis
 sees it. Figures (SUMMARY of :mod:`contracts.topics`):
 
 * time to find all / extinguish all: the referee's ``all_found`` / ``all_out`` events;
-* discounted reward: every ``out`` event earns ``100 * I0 / sum(I0 of all spots born)``
-  discounted by ``gamma^t`` (docs/PAPER_NOTES.md: one episode's undiscounted total is 100);
+* discounted reward: :func:`models.reward.discounted_reward` (the one definition, also the
+  learning environment's and mission.analyze's) over the referee's ``ignite`` / ``out`` / ``drop``
+  events: a retardant kill earns the spot's share of 100, discounted by ``gamma^t``; a natural
+  burn-out earns nothing; spotted children split their parent's share (docs/PAPER.md);
 * T_UB coverage: share of finished tanker tasks whose service time (dispatch to last drop) was
   within their T_UB;
 * drop accuracy: share of the ground station's drops (release seen in telemetry) for which the
@@ -19,6 +21,9 @@ import threading
 
 import numpy as np
 
+from models.reward import RewardRule, truth_history
+from models.reward import discounted_reward as reward_of
+
 __all__ = ["Scorer"]
 
 
@@ -27,6 +32,7 @@ class Scorer:
         self.sc = scenario
         self._lock = threading.Lock()
         self.fires: dict[int, dict] = {}  # spot id -> last truth entry
+        self.first_seen: dict[int, float] = {}  # spot id -> time of the first snapshot that held it
         self.snapshots: list[tuple[float, list]] = []
         self.events: list[dict] = []
         self.t_found_all: float | None = None
@@ -46,6 +52,7 @@ class Scorer:
                 for f in fires:
                     if isinstance(f, dict) and "id" in f:
                         self.fires.setdefault(f["id"], {}).update(f)
+                        self.first_seen.setdefault(f["id"], float(obj.get("t", 0.0)))
                 self.snapshots.append((float(obj.get("t", 0.0)), fires))
                 del self.snapshots[:-400]
                 self.n_alive = obj.get("n_alive", self.n_alive)
@@ -61,20 +68,10 @@ class Scorer:
     def all_out(self) -> bool:
         return self.t_out_all is not None
 
-    def _reward(self) -> float:
-        i0 = {sid: f.get("initial_intensity_kw_m") for sid, f in self.fires.items()}
-        for e in self.events:
-            if e.get("kind") == "ignite" and e.get("spot_id") is not None and e.get("spot_id") not in i0:
-                i0[e["spot_id"]] = e.get("intensity_kw_m")
-        total = sum(v for v in i0.values() if isinstance(v, (int, float)))
-        if total <= 0:
-            return 0.0
-        g = self.sc.mission.gamma_per_s
-        r = 0.0
-        for e in self.events:
-            if e.get("kind") == "out" and isinstance(i0.get(e.get("spot_id")), (int, float)):
-                r += 100.0 * i0[e["spot_id"]] / total * g ** float(e.get("t", 0.0))
-        return r
+    def discounted_reward(self) -> float:
+        """The run's reward so far (models.reward) from the truth received."""
+        seen = sorted(((self.first_seen[sid], f) for sid, f in self.fires.items()), key=lambda x: x[0])
+        return reward_of(truth_history(self.events, seen), RewardRule.from_scenario(self.sc))
 
     def _drop_hit(self, drop: dict) -> bool | None:
         """Did the referee see this drop's footprint hold a live spot? (its ``drop`` events name
@@ -99,7 +96,7 @@ class Scorer:
             return {
                 "t": max(core.t_s, self.t_last), "scenario": self.sc.name, "policy": policy_name, "seed": int(seed),
                 "time_to_find_all_s": self.t_found_all, "time_to_extinguish_all_s": self.t_out_all,
-                "discounted_reward": self._reward(), "sorties": core.stats.sorties, "drops": core.stats.drops,
+                "discounted_reward": self.discounted_reward(), "sorties": core.stats.sorties, "drops": core.stats.drops,
                 "t_ub_coverage": (sum(cover) / len(cover)) if cover else None,
                 "service_minus_t_ub_median_s": float(np.median(excess)) if excess else None,
                 "drop_accuracy": (sum(hits) / len(hits)) if hits else None,

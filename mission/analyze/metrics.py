@@ -16,9 +16,11 @@ Definitions (docs/ANALYSIS.md has the table):
   exact ignite/out event times, fire positions from the nearest earlier truth snapshot moved on
   at its recorded velocity. It differs from the referee's figure by the state sampling (the
   referee sees every camera frame) and by counting confirmed tracks.
-* ``discounted_reward``: ``sum_out 100 I0_k / sum_all I0 * gamma^t_out`` over spot ids, I0 the
-  initial intensity of the ignite event (paper Sec. IV reward, normalised to 100 per episode;
-  gamma = ``[mission] gamma_per_s``).
+* ``discounted_reward``: :func:`models.reward.discounted_reward` (the one definition, also the
+  learning environment's and the ground station's summary's) over the truth ``ignite`` / ``out`` /
+  ``drop`` events: a retardant kill earns the spot's share of 100 (I0 over the initial spots' I0;
+  spotted children split their parent's share) times ``gamma^t_out``; natural burn-out earns
+  nothing (docs/PAPER.md). Spots seen only in snapshots (log started late) get a stand-in ignite.
 * ``sorties``: distinct (tanker, task_id) dispatched, i.e. with any status past ``planned`` (the
   ground station counts a sortie per uploaded task); ``drops``: ``drop`` task messages.
   ``drop_accuracy``: as the ground station's summary defines it, the share of drops for which
@@ -49,8 +51,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from contracts import topics
+from contracts.scenario import FireConfig, MissionConfig
 from mission.logread import RunLog
 from models.camera import footprint_radius_m as camera_footprint_radius_m
+from models.reward import RewardRule, discounted_reward, truth_history
+from models.reward import discounted_reward_curve as reward_curve
 
 __all__ = ["METRICS", "MetricSpec", "TruthIndex", "compute_metrics", "match_gate_m", "track_errors",
            "footprint_radius_m", "drop_table", "service_table", "discounted_reward_curve"]
@@ -138,9 +143,14 @@ class TruthIndex:
                 self.all_out_t = t
             elif kind == "all_found" and self.all_found_t is None:
                 self.all_found_t = t
-        for _, snap in self.snaps:  # spots seen only in snapshots (log started late)
+        first_seen: dict[int, tuple[float, dict]] = {}
+        for t, snap in self.snaps:  # spots seen only in snapshots (log started late)
             for f in snap.get("fires", []):
                 self.i0.setdefault(f["id"], float(f.get("initial_intensity_kw_m") or 0.0))
+                first_seen.setdefault(f["id"], (t, f))
+        #: the reward history (models.reward) of the run: the truth events, plus a stand-in ignite
+        #: for every spot that only the snapshots show
+        self.reward_history = truth_history((e for _, e in events), first_seen.values())
 
     def alive_at(self, t: float) -> set[int]:
         return {sid for sid, ti in self.ignite_t.items() if ti <= t and self.out_t.get(sid, math.inf) > t}
@@ -215,16 +225,15 @@ def time_to_find_all(truth: TruthIndex, found: dict[int, float]) -> float | None
     return None
 
 
+def reward_rule(log: RunLog) -> RewardRule:
+    if log.scenario is not None:
+        return RewardRule.from_scenario(log.scenario)
+    return RewardRule(MissionConfig().gamma_per_s, FireConfig().spotting_intensity_fraction)  # the schema's defaults
+
+
 def discounted_reward_curve(log: RunLog, truth: TruthIndex) -> list[tuple[float, float]]:
-    """Cumulative discounted reward after each ``out`` event: [(t, reward so far)]."""
-    gamma = _scenario_value(log, "mission", "gamma_per_s", 0.999)
-    total = sum(truth.i0.values())
-    acc, out = 0.0, []
-    for sid, t in sorted(truth.out_t.items(), key=lambda kv: kv[1]):
-        if total > 0:
-            acc += 100.0 * truth.i0.get(sid, 0.0) / total * gamma**t
-        out.append((t, acc))
-    return out
+    """Cumulative discounted reward after each reward impulse (a retardant kill): [(t, reward so far)]."""
+    return reward_curve(truth.reward_history, reward_rule(log))
 
 
 def _footprint_centre(task: dict) -> tuple[np.ndarray, float]:
@@ -305,8 +314,7 @@ def compute_metrics(log: RunLog) -> dict:
         m["time_to_extinguish_all_s"] = max(truth.out_t.values())
     else:
         m["time_to_extinguish_all_s"] = None
-    curve = discounted_reward_curve(log, truth)
-    m["discounted_reward"] = curve[-1][1] if curve else 0.0
+    m["discounted_reward"] = discounted_reward(truth.reward_history, reward_rule(log))
     tasks = log.tasks()
     m["sorties"] = len({(x.get("tanker"), x.get("task_id")) for _, x in tasks if x.get("status") != "planned"})
     drops = drop_table(log, truth)

@@ -24,8 +24,10 @@ import pytest
 from matplotlib.image import imread
 from mcap.reader import make_reader
 
+from contracts import topics
+from contracts.scenario import load_scenario
 from mission.analyze.__main__ import main as analyze_main
-from mission.analyze.metrics import METRICS
+from mission.analyze.metrics import METRICS, compute_metrics
 from mission.analyze.synthlog import write_synthetic_run
 from mission.logread import LogError, read_run
 from models.world import DropFootprint, FireWorld
@@ -44,7 +46,7 @@ def raw_records(mcap_path: Path, t_max: float | None = None) -> dict[str, list[t
     return out
 
 
-_COLUMNS = ["_t", "kind", "spot_id", "intensity_kw_m", "status", "tanker", "task_id", "points", "t_ub_s",
+_COLUMNS = ["_t", "kind", "spot_id", "detail", "intensity_kw_m", "status", "tanker", "task_id", "points", "t_ub_s",
             "service_time_s", "drop_e_m", "drop_n_m", "heading_deg", "action", "latency_ms"]
 
 
@@ -72,6 +74,27 @@ def _match_tracks(tracks, ids, xy, sc, found: set, errs: list) -> None:
             errs.append((tr["e_m"] - xy[k, 0], tr["n_m"] - xy[k, 1], math.sqrt(c[0]), math.sqrt(c[3])))
 
 
+def reference_reward(ev: pd.DataFrame, sc) -> float:
+    """The paper's reward (docs/PAPER.md) from the truth event table, in closed form per spot:
+    an initial spot is worth 100 I0 / sum(initial I0); the j-th child (0-based) spotted by p takes
+    ``b(p) q^j (1 - q)``, q = 1 / (1 + f); a spot put out by retardant (detail "retardant") at t
+    with n children by then earns ``b q^n gamma^t``; burn-outs earn nothing."""
+    q, g = 1.0 / (1.0 + sc.fire.spotting_intensity_fraction), sc.mission.gamma_per_s
+    ign = ev[ev.kind == "ignite"].drop_duplicates("spot_id")
+    outs = ev[ev.kind == "out"].drop_duplicates("spot_id")
+    parent = {int(s): int(d.split(":")[1]) if d.startswith("spotting:") else -1
+              for s, d in zip(ign.spot_id, ign.detail)}
+    born = dict(zip(ign.spot_id.astype(int), ign._t))
+    i0 = {s: i for s, i, p in zip(ign.spot_id.astype(int), ign.intensity_kw_m, parent.values()) if p < 0}
+    kids = {p: [s for s in parent if parent[s] == p] for p in set(parent.values())}  # in ignite order
+
+    def b(s):
+        p = parent[s]
+        return 100 * i0[s] / sum(i0.values()) if p < 0 else b(p) * q ** kids[p].index(s) * (1 - q)
+    return float(sum(b(s) * q ** sum(born[c] <= t for c in kids.get(s, [])) * g**t
+                     for s, t, d in zip(outs.spot_id.astype(int), outs._t, outs.detail) if d == "retardant"))
+
+
 def reference(recs: dict, sc, truth_from: str = "world") -> dict:
     """Every summary metric, recomputed without mission.analyze.
 
@@ -83,7 +106,6 @@ def reference(recs: dict, sc, truth_from: str = "world") -> dict:
     ign = ev[ev.kind == "ignite"].drop_duplicates("spot_id")
     out = ev[ev.kind == "out"].drop_duplicates("spot_id")
     all_out = ev[ev.kind == "all_out"]
-    i0 = dict(zip(ign.spot_id, ign.intensity_kw_m))
     m = {"fires_total": len(ign), "fires_out": len(out)}
     if len(all_out):
         m["time_to_extinguish_all_s"] = float(all_out._t.iloc[0])
@@ -91,8 +113,7 @@ def reference(recs: dict, sc, truth_from: str = "world") -> dict:
         m["time_to_extinguish_all_s"] = float(out._t.max())
     else:
         m["time_to_extinguish_all_s"] = None
-    g = sc.mission.gamma_per_s
-    m["discounted_reward"] = float(sum(100 * i0[s] / sum(i0.values()) * g**t for s, t in zip(out.spot_id, out._t)))
+    m["discounted_reward"] = reference_reward(ev, sc)
     tasks = frame(recs, "/tasks/")
     m["sorties"] = len(tasks[tasks.status != "planned"][["tanker", "task_id"]].drop_duplicates())
     done = tasks[tasks.status == "done"]
@@ -308,9 +329,11 @@ def test_numbers_agree_with_the_world_itself(run, report):
     outs = [e for e in run.world.events if e.kind == "out"]
     assert m["fires_total"] == run.world.n_born and m["fires_out"] == run.world.n_out == len(outs)
     assert m["time_to_extinguish_all_s"] == pytest.approx(max(e.t_s for e in outs))
+    # no spotting in `test`: each retardant kill earns its I0 share of the initial spots (docs/PAPER.md)
+    assert all(e.detail == "initial" for e in run.world.events if e.kind == "ignite")
     i0 = {s: run.world.initial_intensity(s) for s in range(run.world.n_born)}
     g = run.scenario.mission.gamma_per_s
-    want = sum(100 * i0[e.spot_id] / sum(i0.values()) * g**e.t_s for e in outs)
+    want = sum(100 * i0[e.spot_id] / sum(i0.values()) * g**e.t_s for e in outs if e.detail == "retardant")
     assert m["discounted_reward"] == pytest.approx(want, rel=1e-9)
     assert m["sorties"] == run.dispatches and m["drops"] == run.drops
     assert m["time_to_find_all_s"] is not None and m["time_to_find_all_s"] <= m["time_to_extinguish_all_s"]
@@ -554,3 +577,67 @@ def test_malformed_payloads_are_dropped_and_counted(tmp_path):
     out = tmp_path / "r"
     assert analyze_main([str(path), "--out", str(out), "--no-progress"]) == 0
     assert "5 messages were not valid JSON or lacked fields" in (out / "report.md").read_text()
+
+
+# ---------------------------------------------------------------- one reward everywhere
+def _scorer_replay(recs: dict, sc) -> float:
+    """The ground station's summary code (mission.score.Scorer) fed the recorded truth messages."""
+    from mission.score import Scorer
+
+    scorer = Scorer(sc)
+    msgs = sorted(((t, k, p) for topic, k in ((topics.TOPIC_TRUTH_FIRES, topics.KEY_TRUTH_FIRES),
+                                              (topics.TOPIC_TRUTH_EVENTS, topics.KEY_TRUTH_EVENTS))
+                   for t, p in recs.get(topic, [])), key=lambda x: x[0])
+    for _, key, p in msgs:
+        scorer.on_truth(key, p)
+    return scorer.discounted_reward()
+
+
+def _old_summary_reward(ev: pd.DataFrame, sc) -> float:
+    """The summary's definition before models.reward: every out, weighted over all spots born."""
+    ign, outs = ev[ev.kind == "ignite"].drop_duplicates("spot_id"), ev[ev.kind == "out"].drop_duplicates("spot_id")
+    i0 = dict(zip(ign.spot_id, ign.intensity_kw_m))
+    g = sc.mission.gamma_per_s
+    return float(sum(100 * i0[s] / sum(i0.values()) * g**t for s, t in zip(outs.spot_id, outs._t)))
+
+
+def test_one_reward_on_a_log_with_burn_outs_and_spotted_children(tmp_path):
+    """Summary code, mission.analyze, models.reward (on the world's events, as the env feeds it) and
+    the closed-form reference give one number where the old copies disagreed."""
+    from models.reward import RewardRule, discounted_reward, from_world_event, truth_history
+
+    sc = load_scenario("test", **{"fire.spotting_rate_per_s": 1e-2, "fire.decay_lambda": 0.05})
+    res = write_synthetic_run(tmp_path / "logs", sc, seed=1)
+    causes = [e.detail.split(":")[0] for e in res.world.events if e.kind != "drop"]
+    assert {"decay", "retardant", "spotting"} <= set(causes)
+    recs = raw_records(res.mcap_path)
+    ev = frame(recs, "/truth/events")
+    rule = RewardRule.from_scenario(sc)
+    want = reference_reward(ev, sc)
+    assert 0 < want < 100
+    assert discounted_reward([from_world_event(e) for e in res.world.events], rule) == pytest.approx(want, rel=1e-12)
+    assert discounted_reward(truth_history(p for _, p in recs["/truth/events"]), rule) == pytest.approx(want, rel=1e-12)
+    assert compute_metrics(read_run(res.run_dir))["discounted_reward"] == pytest.approx(want, rel=1e-12)
+    assert _scorer_replay(recs, sc) == pytest.approx(want, rel=1e-12)
+    assert abs(_old_summary_reward(ev, sc) - want) > 1.0  # the log tells the old and the new rule apart
+
+
+def test_one_reward_on_the_flown_mission(mission_run):
+    """The session's SITL `test` mission: the live summary's discounted reward, mission.analyze's
+    recomputation from the MCAP, models.reward on the truth event list, the summary code replayed
+    on the recorded truth and the closed-form reference are one number."""
+    from models.reward import RewardRule, discounted_reward, truth_history
+
+    run_dir = mission_run["dir"]
+    (mcap_path,) = run_dir.glob("*.mcap")
+    sc = load_scenario(run_dir / "scenario.toml")
+    recs = raw_records(mcap_path)
+    live = json.loads((mission_run["tmp"] / "summary.json").read_text())["discounted_reward"]
+    assert recs["/summary"][-1][1]["discounted_reward"] == live
+    truth = [p for _, p in recs["/truth/events"]]
+    assert sum(p["kind"] == "ignite" for p in truth) == sc.fire.n_initial  # the whole history was recorded
+    assert 0 < live <= 100
+    assert discounted_reward(truth_history(truth), RewardRule.from_scenario(sc)) == pytest.approx(live, rel=1e-12)
+    assert compute_metrics(read_run(run_dir))["discounted_reward"] == pytest.approx(live, rel=1e-12)
+    assert _scorer_replay(recs, sc) == pytest.approx(live, rel=1e-12)
+    assert reference_reward(frame(recs, "/truth/events"), sc) == pytest.approx(live, rel=1e-12)
