@@ -9,8 +9,13 @@ The intercept part is the planner's Case 2 (``planner.bounds.case2_bounds``, Eq.
 conservative closed form of Eq. 27): a tanker that waits ``w`` s (busy, or flying to the airbase
 and reloading) and then flies at ``v`` reaches a target whose speed stays below its
 alpha-quantile ``zeta`` within ``w + (|d| + zeta w) / (v - zeta)`` (the target drifts while the
-tanker waits). Without the planner package the same closed form is computed here. The tanker's
-choice is the planner's greedy rule (smallest bound). Scout travel is straight flight at cruise.
+tanker waits). The scalar bound IS ``planner.bounds.case2_bounds`` on a one-point list; the
+planner has no vectorised form, so :func:`case2_one_point_bounds` writes that one-point case
+once over arrays (tests/policy/test_policy_durations.py checks it against ``case2_bounds``
+element by element, bit for bit). The compiled encoder (``policy.relative._encode_v2_py``) holds
+the only other copy, tested bit-equal to :func:`service_time_bounds` through the action features.
+The tanker's choice is the planner's greedy rule (smallest bound). Scout travel is straight
+flight at cruise.
 """
 
 from __future__ import annotations
@@ -21,8 +26,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import norm
 
-__all__ = ["TeamModel", "service_time_bound", "service_time_bounds", "choose_tanker", "exploit_duration_estimate",
-           "exploit_duration_estimates", "planner_available"]
+from planner.bounds import case2_bounds
+
+__all__ = ["TeamModel", "service_time_bound", "service_time_bounds", "case2_one_point_bounds", "choose_tanker",
+           "exploit_duration_estimate", "exploit_duration_estimates"]
 
 
 @dataclass(frozen=True)
@@ -56,17 +63,6 @@ class TeamModel:
         )
 
 
-def planner_available() -> bool:
-    """True when ``planner.bounds.case2_bounds`` exists (then it computes the scalar bound)."""
-    return _case2 is not None
-
-
-try:
-    from planner.bounds import case2_bounds as _case2
-except ImportError:  # the planner package is optional for the policy level
-    _case2 = None
-
-
 def _start(tanker, now_s: float, team: TeamModel) -> tuple[float, float, float]:
     """When and where the tanker can begin flying to a new target (after waiting/reloading)."""
     t0 = max(now_s, tanker.free_at_s)
@@ -93,11 +89,20 @@ def service_time_bound(tanker, target_e_m: float, target_n_m: float, speed_m_s: 
     wait = t0 - now_s
     d = math.hypot(target_e_m - e, target_n_m - n)
     zeta = float(_zeta(speed_m_s, speed_std_m_s, team))
-    v = team.tanker_speed_m_s
-    if _case2 is not None:
-        b = _case2([d], [0.0], [zeta], v, t0_s=wait)
-        return math.inf if b is None else float(b[-1])
-    return wait + (d + zeta * wait) / (v - zeta) if v > zeta else math.inf
+    b = case2_bounds([d], [0.0], [zeta], team.tanker_speed_m_s, t0_s=wait)
+    return math.inf if b is None else float(b[-1])
+
+
+def case2_one_point_bounds(dist_m: np.ndarray, zeta_m_s: np.ndarray, v_m_s: float, wait_s: np.ndarray) -> np.ndarray:
+    """``case2_bounds([d], [0], [zeta], v, t0_s=wait)[-1]`` over arrays; ``inf`` where it has no bound.
+
+    The planner's chain for one straight leg: start ``b = wait``, close ``d + zeta b`` at
+    ``v - zeta``, so ``wait + (d + zeta wait) / (v - zeta)``, in the same operation order (bit-equal).
+    Inputs here are never NaN or negative (distances, quantile speeds, waits >= 0).
+    """
+    ok = v_m_s > zeta_m_s
+    margin = np.where(ok, v_m_s - zeta_m_s, 1.0)
+    return np.where(ok, wait_s + (dist_m + zeta_m_s * wait_s) / margin, np.inf)
 
 
 def service_time_bounds(tankers, e_m: np.ndarray, n_m: np.ndarray, speed_m_s: np.ndarray, speed_std_m_s: np.ndarray,
@@ -109,17 +114,13 @@ def service_time_bounds(tankers, e_m: np.ndarray, n_m: np.ndarray, speed_m_s: np
     best = np.full(len(e_m), np.inf)
     v = team.tanker_speed_m_s
     zeta = _zeta(speed_m_s, speed_std_m_s, team)
-    ok = v > zeta
-    margin = np.where(ok, v - zeta, 1.0)
     for tk in tankers:
         t0 = np.maximum(now_s, tk.free_at_s)
         e, n = tk.e_m, tk.n_m
-        if tk.loads_left <= 0:
+        if tk.loads_left <= 0:  # as _start: fly home, reload, start from the airbase
             t0 = t0 + math.hypot(team.airbase_e_m - e, team.airbase_n_m - n) / v + team.reload_time_s
             e, n = team.airbase_e_m, team.airbase_n_m
-        wait = t0 - now_s
-        b = wait + (np.hypot(e_m - e, n_m - n) + zeta * wait) / margin
-        best = np.minimum(best, np.where(ok, b, np.inf))
+        best = np.minimum(best, case2_one_point_bounds(np.hypot(e_m - e, n_m - n), zeta, v, t0 - now_s))
     return best
 
 

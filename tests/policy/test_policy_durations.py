@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from contracts.scenario import load_scenario
-from policy.durations import TeamModel, planner_available, service_time_bound, service_time_bounds
+from planner.bounds import case2_bounds
+from policy.durations import TeamModel, case2_one_point_bounds, service_time_bound, service_time_bounds
 from policy.encoding import TankerInfo
 
 TEAM = TeamModel.from_scenario(load_scenario("paper"))
@@ -35,16 +36,32 @@ def test_bound_covers_the_intercept_when_the_target_is_below_its_quantile_speed(
         assert caught <= bound + 0.02
 
 
-def test_scalar_bound_is_the_planners_case_2_when_available():
+def test_scalar_bound_is_the_planners_case_2():
     tk = TankerInfo(100.0, -40.0, 75.0, 2)
     got = service_time_bound(tk, 500.0, 600.0, 0.3, 0.1, 20.0, TEAM)
     zeta = 0.3 + TEAM.z_alpha * 0.1
     wait, d = 55.0, math.hypot(400.0, 640.0)
     assert got == pytest.approx(wait + (d + zeta * wait) / (TEAM.tanker_speed_m_s - zeta), rel=1e-12)
-    if planner_available():
-        from planner.bounds import case2_bounds
+    assert got == pytest.approx(float(case2_bounds([d], [0.0], [zeta], TEAM.tanker_speed_m_s, wait)[-1]))
 
-        assert got == pytest.approx(float(case2_bounds([d], [0.0], [zeta], TEAM.tanker_speed_m_s, wait)[-1]))
+
+def test_vectorised_case_2_equals_the_planners_bound_element_by_element():
+    """The one vectorised copy of the planner's one-point Case 2: bit-equal, and inf where the planner has none."""
+    rng = np.random.default_rng(8)
+    v = TEAM.tanker_speed_m_s
+    d = np.concatenate([rng.uniform(0, 5000, 300), [0.0, 0.0, 1e-9, 7e4]])
+    wait = np.concatenate([rng.choice([0.0, 1.0], 300) * rng.uniform(0, 900, 300), [0.0, 12.0, 0.0, 3e4]])
+    zeta = np.concatenate([rng.uniform(0, 1.2 * v, 300), [0.0, v, 0.5 * v, 0.999 * v]])  # some >= v: no bound
+    got = case2_one_point_bounds(d, zeta, v, wait)
+    n_none = 0
+    for j in range(len(d)):
+        want = case2_bounds([d[j]], [0.0], [zeta[j]], v, t0_s=wait[j])
+        if want is None:
+            n_none += 1
+            assert got[j] == math.inf
+        else:
+            assert got[j] == float(want[-1])  # same operations in the same order
+    assert 10 < n_none < len(d) - 10
 
 
 def test_waiting_and_reloading_add_in_front():
