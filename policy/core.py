@@ -43,6 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from models.world import DropFootprint, FireWorld
+from planner.bounds import intercept_time
 
 from .durations import TeamModel, _start, choose_tanker
 from .encoding import KnownFire, MapSpec, ObservationInput, TankerInfo
@@ -369,15 +370,15 @@ class FirefightCore:
         return np.minimum(np.maximum(c, 0), self._cell_hi)
 
     def _intercept(self, tk: _Tanker, tr: _Track, t: float):
-        """True drop time on the predicted track: smallest root of |d + w tau| = v tau."""
+        """True drop time on the predicted track: the planner's exact intercept, |d + w tau| = v tau."""
         info = TankerInfo(tk.e, tk.n, tk.free_at, tk.loads)
         t0, se, sn = _start(info, t, self.team)
         tau0 = t0 - tr.t_obs
-        de, dn = tr.e + tr.ve * tau0 - se, tr.n + tr.vn * tau0 - sn
-        v = self.team.tanker_speed_m_s
-        a = v * v - (tr.ve**2 + tr.vn**2)
-        b = de * tr.ve + dn * tr.vn
-        tau = (b + math.sqrt(max(b * b + a * (de * de + dn * dn), 0.0))) / a
+        d = (tr.e + tr.ve * tau0 - se, tr.n + tr.vn * tau0 - sn)
+        tau = intercept_time(d, (tr.ve, tr.vn), self.team.tanker_speed_m_s)
+        if tau is None:  # a fire faster than the tanker: the scenario's speeds make this impossible
+            raise RuntimeError(f"a tanker at {self.team.tanker_speed_m_s} m/s cannot catch a track moving at "
+                               f"{math.hypot(tr.ve, tr.vn):.2f} m/s")
         pe, pn = tr.e + tr.ve * (tau0 + tau), tr.n + tr.vn * (tau0 + tau)
         heading = math.atan2(pe - se, pn - sn) if (pe - se) ** 2 + (pn - sn) ** 2 > 1e-6 else 0.0
         return t0 + tau, pe, pn, heading
