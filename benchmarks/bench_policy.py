@@ -40,7 +40,7 @@ def _prediction(sc, n: int) -> tuple[list[float], list[float], list[float], int]
             a = int(np.argmax(q))
             t2 = time.perf_counter()
             # baseline in the same run, same decision: the readable encoders + numpy Q
-            r = featurize_reference(inp, pol.team, pol.net.encoder, pol.net.pool_cells)
+            r = featurize_reference(inp, pol.team, pol.net.pool_cells)
             pol._q.q_all_numpy(r.obs_index, r.obs_value, r.g, r.cells, r.f)
             t3 = time.perf_counter()
             t_act += t2 - t0

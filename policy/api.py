@@ -3,7 +3,9 @@
 ``spec`` is ``"sartsa"`` (the shipped checkpoint ``checkpoints/sartsa_<scenario name>.pt`` when
 there is one for this scenario, else the paper scenario's; the map size must match), a checkpoint path,
 ``"myopic"``, ``"egreedy:EPS"`` or ``"coop"`` (our cooperative T_UB-aware heuristic). A missing
-or unreadable checkpoint raises :class:`PolicyError` naming the path.
+or unreadable checkpoint raises :class:`PolicyError` naming the path, and so does a checkpoint of
+an experiment that was removed after git tag ``experiments-round3`` (encoders ``landscape-v1`` and
+``coarse-relative-v3``, credit modes ``split`` and ``finder``): run those from that tag.
 """
 
 from __future__ import annotations
@@ -14,8 +16,10 @@ import numpy as np
 import torch
 
 from .durations import TeamModel
-from .encoding import ObservationInput
+from .encoding import KnownFire, MapSpec, ObservationInput, TankerInfo
 from .qnet import FactoredQNet, NumpyQ
+from .relative import ENCODER
+from .sartsa import CREDITS, featurize_for
 
 __all__ = ["PolicyError", "SartsaPolicy", "load_policy", "save_checkpoint", "load_checkpoint",
            "DEFAULT_CHECKPOINT", "CHECKPOINT_DIR", "POLICY_NAMES"]
@@ -24,6 +28,7 @@ CHECKPOINT_DIR = Path(__file__).with_name("checkpoints")
 DEFAULT_CHECKPOINT = CHECKPOINT_DIR / "sartsa_paper.pt"
 POLICY_NAMES = ("sartsa", "myopic", "egreedy:EPS", "coop", "<checkpoint path>")
 _FORMAT = "firefight-policy/sartsa-v1"
+_EXPERIMENTS_TAG = "experiments-round3"  # the git tag that still has the removed encoders and credit modes
 
 
 class PolicyError(RuntimeError):
@@ -47,6 +52,7 @@ def load_checkpoint(path: str | Path) -> tuple[FactoredQNet, dict]:
         ck = torch.load(path, map_location="cpu", weights_only=True)
         if not isinstance(ck, dict) or ck.get("format") != _FORMAT:
             raise PolicyError(f"checkpoint {path} is not a {_FORMAT} file")
+        _check_not_removed(path, ck)
         net = FactoredQNet(**ck["arch"])
         net.load_state_dict({k: v.float() for k, v in ck["state_dict"].items()})
     except PolicyError:
@@ -54,6 +60,18 @@ def load_checkpoint(path: str | Path) -> tuple[FactoredQNet, dict]:
     except Exception as exc:  # torch raises many types for truncated/corrupt files
         raise PolicyError(f"checkpoint {path} cannot be read: {type(exc).__name__}: {exc}") from None
     return net, ck.get("meta", {})
+
+
+def _check_not_removed(path: Path, ck: dict) -> None:
+    """A checkpoint of a removed experiment: say which, and where it still runs."""
+    encoder = ck["arch"].get("encoder", "landscape-v1")  # round-1 checkpoints predate the field
+    if encoder != ENCODER:
+        raise PolicyError(f"checkpoint {path} uses encoder {encoder!r}, which was removed (this version has only "
+                          f"{ENCODER!r}); run it from git tag {_EXPERIMENTS_TAG}")
+    credit = ck.get("meta", {}).get("train_config", {}).get("credit", "team")  # before the option: team rewards
+    if credit not in CREDITS:
+        raise PolicyError(f"checkpoint {path} was trained with credit {credit!r}, which was removed (this version "
+                          f"has {', '.join(CREDITS)}); run it from git tag {_EXPERIMENTS_TAG}")
 
 
 class SartsaPolicy:
@@ -69,10 +87,6 @@ class SartsaPolicy:
     def _warm_up(self) -> None:
         """One decision on a made-up input, so that numba loads (or compiles) the encoder and Q kernels now,
         at load time, and not inside the mission's first decision (measured: ~0.45 s on that one decision)."""
-        if self.net.encoder == "landscape-v1":
-            return
-        from .encoding import KnownFire, MapSpec, ObservationInput, TankerInfo
-
         side = int(round(self.n_cells ** 0.5))
         m = MapSpec(side, self.n_cells // max(side, 1), 10.0)
         inp = ObservationInput(0.0, m, (KnownFire(0, 5.0, 5.0, 100.0, 1.0, 0, False, 0),), ((0.0, 0.0),),
@@ -83,8 +97,6 @@ class SartsaPolicy:
             pass
 
     def q_values(self, inp: ObservationInput) -> np.ndarray:
-        from .sartsa import featurize_for
-
         if inp.map.n_cells != self.n_cells:
             raise PolicyError(f"policy was trained on {self.n_cells} cells, the map has {inp.map.n_cells}")
         f = featurize_for(self.net, inp, self.team)

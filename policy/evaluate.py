@@ -28,6 +28,7 @@ from contracts.scenario import ScenarioError, load_scenario
 from .api import PolicyError, load_policy
 from .core import FirefightCore
 from .rollout import run_policy_episode
+from .sartsa import CREDITS, TrainConfig
 from .stats import compare_groups
 
 __all__ = ["EVAL_SEED_BASE", "METRICS", "evaluate", "write_report", "run_sweep", "main", "SWEEPS"]
@@ -215,7 +216,6 @@ def _stats_section(res: dict, reference: str) -> list[str]:
 def run_sweep(base_scenario, name: str, trials: int, seed: int, episodes: int, out_dir: Path, quiet: bool,
               work_dir: Path | None = None, credit: str | None = None) -> dict:
     """Train a fresh MA-SARTSA per configuration, then evaluate it; times per episode (Fig. 9, Tab. II/III)."""
-    from .sartsa import TrainConfig
     from .train import train
 
     if name not in SWEEPS:
@@ -272,7 +272,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", type=Path, default=None, help="write means, stds and per-trial values here")
     ap.add_argument("--sweep", choices=sorted(SWEEPS), default=None)
     ap.add_argument("--sweep-episodes", type=int, default=300, help="training episodes per sweep configuration")
-    ap.add_argument("--sweep-credit", choices=("team", "own", "split", "finder"), default=None,
+    ap.add_argument("--sweep-credit", choices=CREDITS, default=None,
                     help="reward credit of the sweep's training runs (default: TrainConfig's)")
     ap.add_argument("--work-dir", type=Path, default=Path("logs/policy_sweeps"),
                     help="where sweep training runs (checkpoints, metrics) go")

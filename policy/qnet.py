@@ -1,17 +1,16 @@
 """Q(o, a) network of MA-SARTSA (paper Sec. VI: hidden layers 128 and 32, ReLU).
 
-The input is ``x = [o_maps; g; a_map; f_a]`` (flattened k feature maps, global features,
-one-hot action map, action features). The first layer is split by input part,
-``W x + b = W_o o + W_g g + b + W_a[:, cell(a)] + W_f f_a``, so that:
+The input is ``x = [o; g; a; f_a]`` (the ``n_obs_inputs`` coarse/egocentric map inputs of
+``policy.relative``, global features, the multi-hot action map, action features). The first
+layer is split by input part, ``W x + b = W_o o + W_g g + b + sum_s W_a[:, rows_s(a)] + W_f f_a``:
 
-* ``W_o o`` is an ``EmbeddingBag`` over the observation's few non-zero cells (sparse gradients),
-* ``W_a[:, cell(a)]`` is one embedding row (row ``n_cells`` is the explore all-zero map, fixed 0),
+* ``W_o o`` is an ``EmbeddingBag`` over the observation's few non-zero inputs (sparse gradients),
+* each candidate has ``action_slots = 2`` action rows (its absolute and its scout-relative
+  coarse cell), summed; -1 = no row (explore: the all-zero map, row ``n_act``, fixed 0),
 * all ``l + 1`` candidates of one decision share ``W_o o + W_g g + b``, computed once.
 
-The same class serves both encoders (``policy.relative``): ``landscape-v1`` (k maps of the full
-grid, one action row per candidate) and ``coarse-relative-v2`` (``n_obs_inputs`` coarse/egocentric
-inputs, ``action_slots = 2`` active action rows per candidate, summed: still one linear layer over
-a multi-hot action map). ``cells`` is ``(B,)`` for one slot or ``(B, slots)``; -1 = no row.
+``cells`` is ``(B, 2)`` (one pair per candidate). The architecture fields (``encoder``,
+``action_slots``, ``pool_cells``) are stored in every checkpoint's ``arch``.
 
 :func:`dense_forward` is the plain dense forward of the same weights (for tests and the benchmark);
 :class:`NumpyQ` is a float32 numpy copy used for acting (faster than torch for tiny batches).
@@ -24,20 +23,30 @@ import numpy as np
 import torch
 from torch import nn
 
-__all__ = ["FactoredQNet", "NumpyQ", "dense_forward", "dense_first_layer", "dense_input", "dense_input_rows"]
+from .relative import ENCODER
+
+__all__ = ["FactoredQNet", "NumpyQ", "ACTION_SLOTS", "dense_forward", "dense_first_layer", "dense_input_rows"]
+
+ACTION_SLOTS = 2  # action rows per candidate: absolute coarse cell + scout-relative cell
 
 
 class FactoredQNet(nn.Module):
-    def __init__(self, n_cells: int, k_maps: int, n_global: int, n_action_features: int,
-                 hidden1: int = 128, hidden2: int = 32, encoder: str = "landscape-v1", n_obs_inputs: int = 0,
-                 n_action_rows: int = 0, action_slots: int = 1, pool_cells: int = 1):
+    """The Q network; built by ``policy.sartsa.make_net`` (sizes from the map and ``TrainConfig``)
+    or from a checkpoint's ``arch`` (``policy.api.load_checkpoint``)."""
+
+    def __init__(self, n_cells: int, k_maps: int, n_global: int, n_action_features: int, hidden1: int, hidden2: int,
+                 *, n_obs_inputs: int, n_action_rows: int, pool_cells: int, encoder: str = ENCODER,
+                 action_slots: int = ACTION_SLOTS):
         super().__init__()
+        if encoder != ENCODER or action_slots != ACTION_SLOTS:
+            raise ValueError(f"FactoredQNet knows only encoder {ENCODER!r} with {ACTION_SLOTS} action slots, got "
+                             f"{encoder!r} with {action_slots}")
         self.n_cells, self.k_maps = n_cells, k_maps  # n_cells: the MAP's cells (checked against the scenario)
         self.n_global, self.n_action_features = n_global, n_action_features
         self.hidden1, self.hidden2 = hidden1, hidden2
         self.encoder, self.action_slots, self.pool_cells = encoder, action_slots, pool_cells
-        self.n_obs = n_obs_inputs or k_maps * n_cells
-        self.n_act = n_action_rows or n_cells  # row n_act = "no action cell" (explore), fixed 0
+        self.n_obs = n_obs_inputs
+        self.n_act = n_action_rows  # row n_act = "no action cell" (explore), fixed 0
         self.obs = nn.EmbeddingBag(self.n_obs, hidden1, mode="sum", sparse=True)
         self.act = nn.Embedding(self.n_act + 1, hidden1, padding_idx=self.n_act, sparse=True)
         self.glob = nn.Linear(n_global, hidden1)  # carries the first layer's bias
@@ -46,12 +55,10 @@ class FactoredQNet(nn.Module):
         self.l3 = nn.Linear(hidden2, 1)
         with torch.no_grad():  # a dense layer's fan-in is huge; sparse inputs need visible weights
             self.obs.weight.normal_(0.0, 0.02)
-            self.act.weight.normal_(0.0, 0.02)
-            self.act.weight[self.n_act].zero_()
-            if encoder != "landscape-v1":
-                # measured on the 2000-episode v1 run: rarely visited action rows keep their random init and
-                # move Q by ~0.0035 (std over cells), 3x the learned cost of 100 s more travel; start at 0
-                self.act.weight.zero_()
+            self.act.weight.normal_(0.0, 0.02)  # (drawn, then zeroed: keeps the seeded runs' random streams)
+            # measured on the 2000-episode round-1 run: rarely visited action rows keep their random init and
+            # move Q by ~0.0035 (std over cells), 3x the learned cost of 100 s more travel; start at 0
+            self.act.weight.zero_()
 
     def arch(self) -> dict:
         return dict(n_cells=self.n_cells, k_maps=self.k_maps, n_global=self.n_global,
@@ -60,10 +67,9 @@ class FactoredQNet(nn.Module):
                     action_slots=self.action_slots, pool_cells=self.pool_cells)
 
     def _act_rows(self, cells: torch.Tensor) -> torch.Tensor:
-        """Sum of the candidates' action rows; -1 entries map to the fixed zero row."""
+        """Sum of each candidate's ``(B, slots)`` action rows; -1 entries map to the fixed zero row."""
         cells = torch.where(cells < 0, torch.full_like(cells, self.n_act), cells)
-        e = self.act(cells)
-        return e.sum(dim=-2) if cells.dim() == 2 else e
+        return self.act(cells).sum(dim=-2)
 
     def _head(self, h1: torch.Tensor) -> torch.Tensor:
         return self.l3(torch.relu(self.l2(torch.relu(h1)))).squeeze(-1)
@@ -79,11 +85,6 @@ class FactoredQNet(nn.Module):
         offs = torch.zeros(1, dtype=torch.long)
         base = self.obs(obs_index, offs, per_sample_weights=obs_value) + self.glob(g.unsqueeze(0))
         return self._head(base + self._act_rows(cells) + self.afeat(f))
-
-
-def dense_input(n_cells: int, k_maps: int, obs_index, obs_value, g, cell: int, f) -> np.ndarray:
-    """The concatenated dense input ``[o_maps; g; a_map; f_a]`` of one pair (landscape-v1 sizes)."""
-    return dense_input_rows(k_maps * n_cells, n_cells, obs_index, obs_value, g, cell, f)
 
 
 def dense_input_rows(n_obs: int, n_act: int, obs_index, obs_value, g, rows, f) -> np.ndarray:
@@ -122,17 +123,14 @@ class NumpyQ:
         self.n_cells, self.n_act = net.n_cells, net.n_act
 
     def q_all(self, obs_index, obs_value, g, cells, f) -> np.ndarray:
-        """Q of all candidates; the compiled kernel for the v2 two-row actions, numpy otherwise."""
-        if cells.ndim == 2:
-            return _q_all_kernel(obs_index, obs_value, g, cells, f, self.w_obs, self.w_act, self.w_g, self.b1,
-                                 self.w_f, self.w2, self.b2, self.w3, self.b3)
-        return self.q_all_numpy(obs_index, obs_value, g, cells, f)
+        """Q of all candidates (compiled loops; :meth:`q_all_numpy` is the readable reference)."""
+        return _q_all_kernel(obs_index, obs_value, g, cells, f, self.w_obs, self.w_act, self.w_g, self.b1,
+                             self.w_f, self.w2, self.b2, self.w3, self.b3)
 
     def q_all_numpy(self, obs_index, obs_value, g, cells, f) -> np.ndarray:
         base = obs_value @ self.w_obs[obs_index] + g @ self.w_g + self.b1
         rows = np.where(cells < 0, self.n_act, cells)
-        a = self.w_act[rows]
-        h1 = np.maximum(base + (a.sum(axis=1) if rows.ndim == 2 else a) + f @ self.w_f, 0.0)
+        h1 = np.maximum(base + self.w_act[rows].sum(axis=1) + f @ self.w_f, 0.0)
         h2 = np.maximum(h1 @ self.w2 + self.b2, 0.0)
         return h2 @ self.w3 + self.b3
 

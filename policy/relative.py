@@ -1,4 +1,4 @@
-"""Coarse + agent-relative landscape encoding (encoder ``coarse-relative-v2``; deviation, docs/POLICY.md).
+"""Coarse + agent-relative landscape encoding (encoder ``coarse-relative-v2``, the only one; deviation, docs/POLICY.md).
 
 Still the paper's landscape idea (Fig. 2: k feature maps plus a one-hot action map), on two grids:
 
@@ -16,6 +16,9 @@ could not tell a fire next to the scout from one across the map; on the egocentr
 two coarse cells away" is ONE weight row shared by every scout position, and the first layer has
 ~1 M instead of ~5 M weights. The first layer stays linear in these one-hot/sparse inputs, so the
 factored one-pass evaluation of all l + 1 candidates (``policy.qnet``) is unchanged.
+
+The full-grid encoder ``landscape-v1`` and the v3 variant (v2 plus the nearest other scout's
+flight time) did not ship and were removed; git tag ``experiments-round3`` still has them.
 """
 
 from __future__ import annotations
@@ -27,16 +30,13 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from .encoding import _FIRE_COLS, _GET, _INTENSITY_SCALE_KW_M, MapSpec, ObservationInput, fire_arrays
+from .encoding import _FIRE_COLS, _GET, _INTENSITY_SCALE_KW_M, N_ACTION_FEATURES, MapSpec, ObservationInput, fire_arrays
 
-__all__ = ["ENCODER_V1", "ENCODER_V2", "ENCODER_V3", "ENCODERS", "COARSE_ENCODERS", "CoarseGrid",
-           "relative_observation", "relative_action_rows", "other_scout_travel", "FastEncoderV2"]
+__all__ = ["ENCODER", "COARSE_TARGET_CELLS", "CoarseGrid", "relative_observation", "relative_action_rows",
+           "FastEncoderV2"]
 
-ENCODER_V1 = "landscape-v1"
-ENCODER_V2 = "coarse-relative-v2"
-ENCODER_V3 = "coarse-relative-v3"  # v2 + one action feature: the nearest OTHER scout's flight time to the fire
-ENCODERS = (ENCODER_V1, ENCODER_V2, ENCODER_V3)
-COARSE_ENCODERS = (ENCODER_V2, ENCODER_V3)
+ENCODER = "coarse-relative-v2"  # the name checkpoints carry in ``arch.encoder``
+COARSE_TARGET_CELLS = 20  # the coarse grid has about this many cells per side
 K_ABS = 4
 K_EGO = 4
 
@@ -49,7 +49,7 @@ class CoarseGrid:
     pool: int
 
     @classmethod
-    def for_map(cls, m: MapSpec, target_cells: int = 20) -> CoarseGrid:
+    def for_map(cls, m: MapSpec, target_cells: int = COARSE_TARGET_CELLS) -> CoarseGrid:
         return cls(m, max(1, math.ceil(max(m.width_cells, m.height_cells) / target_cells)))
 
     @property
@@ -144,21 +144,6 @@ def relative_action_rows(inp: ObservationInput, grid: CoarseGrid, fa: dict | Non
     return rows
 
 
-OTHER_TRAVEL_CAP_S = 3600.0
-
-
-def other_scout_travel(inp: ObservationInput, team, fa: dict | None = None) -> np.ndarray:
-    """v3's extra action feature per fire: the nearest other scout's straight flight time to it, capped at
-    ``OTHER_TRAVEL_CAP_S``, in units of 100 s (the cap when there is no other scout). A fire whose finder (or
-    anyone) is right next to it will be serviced soon without this scout; v2 could not tell."""
-    fa = fire_arrays(inp) if fa is None else fa
-    out = np.full(len(fa["e_m"]), OTHER_TRAVEL_CAP_S)
-    for k, (e, n) in enumerate(inp.scouts_e_n):
-        if k != inp.agent_index:
-            out = np.minimum(out, np.hypot(fa["e_m"] - e, fa["n_m"] - n) / team.scout_speed_m_s)
-    return np.minimum(out, OTHER_TRAVEL_CAP_S) / 100.0
-
-
 class FastEncoderV2:
     """The whole ``coarse-relative-v2`` network input of one decision, compiled (numba).
 
@@ -168,11 +153,15 @@ class FastEncoderV2:
     equality over whole episodes of every shipped scenario). It exists because the prediction
     budget is ~40 us per decision (``make bench``); the reference spends ~140 us, almost all of it
     numpy call overhead on ~20-element arrays. Returns ``(obs_index, obs_value, g, rows, f)``.
+
+    The kernel holds a compiled copy of two formulas that live elsewhere: the T_UB service column
+    is ``policy.durations.service_time_bounds`` (itself ``planner.bounds.case2_bounds``, tested
+    bit-equal) and the features are ``encoding.action_features``. The copy may stay only because
+    the fast-encoder test holds it bit-equal to those readable versions.
     """
 
-    def __init__(self, grid: CoarseGrid, team, n_features: int = 9):
+    def __init__(self, grid: CoarseGrid, team):
         self.grid, self.team = grid, team
-        self.n_features = n_features  # 9: v2; 10: v3 (+ nearest other scout's flight time)
         m = grid.map
         self.fconst = np.array([m.cell_size_m, team.scout_speed_m_s, team.observe_time_s, team.tanker_speed_m_s,
                                 team.z_alpha, team.airbase_e_m, team.airbase_n_m, team.reload_time_s], dtype=float)
@@ -186,7 +175,7 @@ class FastEncoderV2:
         sc = np.array(inp.scouts_e_n, dtype=float).reshape(-1, 2)
         tk = np.array([(k.e_m, k.n_m, k.free_at_s, k.loads_left) for k in inp.tankers], dtype=float).reshape(-1, 4)
         return _encode_v2(a, sc, tk, inp.agent_index, float(inp.t_s), float(inp.explore_progress),
-                          self.fconst, self.iconst, self.n_features)
+                          self.fconst, self.iconst)
 
 
 def _coarse(x: float, y: float, cs: float, w1: int, h1: int, pool: int):
@@ -195,7 +184,7 @@ def _coarse(x: float, y: float, cs: float, w1: int, h1: int, pool: int):
     return int(ix) // pool, int(iy) // pool
 
 
-def _encode_v2_py(a, sc, tk, me, t, progress, fc, ic, n_feat):
+def _encode_v2_py(a, sc, tk, me, t, progress, fc, ic):
     """Kernel of :class:`FastEncoderV2` (compiled with numba below; this plain function is the same code)."""
     cs, v_scout, t_obs, v_tk, z_alpha, base_e, base_n, reload_s = fc[0], fc[1], fc[2], fc[3], fc[4], fc[5], fc[6], fc[7]
     w1, h1, pool, gw, gh, ew, na, ne = ic[0], ic[1], ic[2], ic[3], ic[4], ic[5], ic[6], ic[7]
@@ -279,7 +268,7 @@ def _encode_v2_py(a, sc, tk, me, t, progress, fc, ic, n_feat):
     for j in range(nf):
         tot += a[j, 2]
     g[3] = tot / 10000.0
-    f = np.zeros((nf + 1, n_feat), dtype=np.float32)
+    f = np.zeros((nf + 1, N_ACTION_FEATURES), dtype=np.float32)
     f[0, 0] = 1.0
     f[0, 1] = progress
     pe, pn = sc[me, 0], sc[me, 1]
@@ -287,7 +276,7 @@ def _encode_v2_py(a, sc, tk, me, t, progress, fc, ic, n_feat):
         travel = math.hypot(a[j, 0] - pe, a[j, 1] - pn) / v_scout
         ready = t + travel + t_obs
         zeta = max(a[j, 5], 0.0) + z_alpha * max(a[j, 6], 0.0)
-        best = math.inf
+        best = math.inf  # compiled copy of durations.service_time_bounds (see the class docstring)
         if v_tk > zeta:
             for k in range(nt):
                 t0 = max(ready, tk[k, 2])
@@ -306,12 +295,6 @@ def _encode_v2_py(a, sc, tk, me, t, progress, fc, ic, n_feat):
         f[r, 6] = a[j, 7]
         f[r, 7] = min(best, 3600.0) / 100.0
         f[r, 8] = 1.0 if a[j, 8] == me else 0.0
-        if n_feat > 9:
-            near = 3600.0
-            for k in range(ns):
-                if k != me:
-                    near = min(near, math.hypot(a[j, 0] - sc[k, 0], a[j, 1] - sc[k, 1]) / v_scout)
-            f[r, 9] = min(near, 3600.0) / 100.0
     return idx[:m].copy(), val[:m].copy(), g, rows, f
 
 

@@ -3,7 +3,7 @@
 For training, each scout's timeline is turned into Eq. 8 transitions with its reward buffer
 ``B_i`` (see `policy.sartsa`): a team reward logged at ``t_k`` is added to each scout's open
 transition that started at ``t_i < t_k``, discounted by ``gamma^(t_k - t_i)`` and weighted by that
-scout's share of it (``TrainConfig.credit``: 1 for everyone with "team", the drop's scout with "own", ...).
+scout's share of it (``TrainConfig.credit``: 1 for everyone with "team", 1 for the drop's scout with "own").
 """
 
 from __future__ import annotations
@@ -33,26 +33,17 @@ def run_policy_episode(core: FirefightCore, seed: int, policy,
 
 
 def run_learning_episode(core: FirefightCore, seed: int, learner, eps: float, rng: np.random.Generator,
-                         store=None, guide=None, guide_p: float = 0.0) -> EpisodeMetrics:
+                         store=None) -> EpisodeMetrics:
     """One epsilon-greedy episode; every completed per-scout transition goes to ``store(item)``."""
     core.reset(seed)
     gamma = learner.gamma  # the learning discount (the scenario's unless TrainConfig.train_gamma_per_s)
     pending: list = [None] * core.n_scouts  # [features, action, t_i, B]
     n_log = 0
-
-    mode = learner.cfg.credit
+    team = learner.cfg.credit == "team"
 
     def share(k: int, j: int) -> float:
-        """Scout j's share of reward k: all (team), its drops' (own), its finds' (finder), half each (split)."""
-        if mode == "team":
-            return 1.0
-        if mode == "own":
-            return float(core.reward_scout[k] == j)
-        finder = core.reward_finder[k]  # -1: a spot nobody had seen, put out by a drop aimed at a neighbour
-        own = float(core.reward_scout[k] == j)
-        if finder < 0:
-            return own
-        return float(finder == j) if mode == "finder" else 0.5 * own + 0.5 * (finder == j)
+        """Scout j's share of reward k: all of it (team), or all if j's exploit ordered the drop (own)."""
+        return 1.0 if team else float(core.reward_scout[k] == j)
 
     def credit():
         nonlocal n_log
@@ -71,9 +62,7 @@ def run_learning_episode(core: FirefightCore, seed: int, learner, eps: float, rn
         inp = core.observation_input()
         feats: Features = learner.featurize(inp, core.team)
         n_opt = len(feats.cells)
-        if guide is not None and rng.random() < guide_p:
-            a = int(guide.act(inp, rng))
-        elif rng.random() < eps:
+        if rng.random() < eps:
             a = int(rng.integers(0, n_opt))
         else:
             a = int(np.argmax(learner.q_all(feats)))

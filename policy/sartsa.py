@@ -11,14 +11,14 @@ Q is of order one.
 Deviations (docs/POLICY.md): replay over stored SARSA tuples as in Alg. 1 (so the bootstrap action
 a_j is the behaviour action, as in SARSA); sparse ("lazy") Adam on the two embedding tables, which
 updates only rows that appear in a batch; behaviour epsilon decays linearly; the observation and
-action are encoded by ``TrainConfig.encoder`` (default ``coarse-relative-v2``, ``policy.relative``:
-coarse + scout-centred maps; ``landscape-v1`` = the full-grid maps of round 1). A checkpoint's
-``arch.encoder`` decides how it is fed (``featurize_for``), so v1 checkpoints keep working.
+action are encoded by ``coarse-relative-v2`` (``policy.relative``: coarse + scout-centred maps);
+scout i's reward buffer holds only the rewards of the drops it ordered (``credit = "own"``,
+shipped) or, as in the paper, every team reward (``"team"``). The other encoders, credit modes and
+the guided behaviour policy did not ship and were removed (git tag ``experiments-round3``).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -32,32 +32,24 @@ from .encoding import (
     N_GLOBAL,
     MapSpec,
     ObservationInput,
-    action_cells,
     action_features,
-    encode_observation,
     fire_arrays,
     global_features,
 )
 from .qnet import FactoredQNet, NumpyQ
 from .relative import (
-    COARSE_ENCODERS,
-    ENCODER_V1,
-    ENCODER_V2,
-    ENCODER_V3,
-    ENCODERS,
+    COARSE_TARGET_CELLS,
     CoarseGrid,
     FastEncoderV2,
-    other_scout_travel,
     relative_action_rows,
     relative_observation,
 )
 
 __all__ = ["TrainConfig", "Features", "featurize", "featurize_reference", "featurize_for", "make_net", "ReplayBuffer",
-           "Learner",
-           "REWARD_SCALE", "ENCODER_V1", "ENCODER_V2", "ENCODER_V3"]
+           "Learner", "REWARD_SCALE", "CREDITS"]
 
 REWARD_SCALE = 0.01
-CREDITS = ("team", "own", "split", "finder")
+CREDITS = ("own", "team")  # whose rewards enter scout i's buffer B_i (TrainConfig.credit)
 
 
 @dataclass(frozen=True)
@@ -66,13 +58,8 @@ class TrainConfig:
     seed: int = 0
     lr: float = 1e-3
     lr_end: float | None = None  # None: constant lr (paper); else linear decay from lr to lr_end over the run
-    gamma_unit: float = 0.999  # per paper time unit; gamma_per_s comes from the scenario
     # None: learn with the scenario's gamma_per_s (the evaluation's); else a shorter learning horizon (per second)
     train_gamma_per_s: float | None = None
-    # Guided behaviour (off by default): with probability guide_probability(ep) the behaviour action is the guide
-    # heuristic's ("myopic" or "coop") instead of the epsilon-greedy one; SARSA bootstraps on the action taken
-    guide: str = ""
-    guide_start: float = 0.5
     batch_size: int = 64
     updates_per_episode: int = 24
     replay_capacity: int = 40_000
@@ -84,28 +71,14 @@ class TrainConfig:
     hidden1: int = 128
     hidden2: int = 32
     eval_every: int = 0  # 0: no greedy evaluation episodes during training
-    encoder: str = ENCODER_V2  # "landscape-v1" = full-grid maps (the 2000-episode run), see policy.relative
-    coarse_target_cells: int = 20  # v2: the coarse grid has about this many cells per side
-    # Whose rewards enter scout i's buffer B_i. "team": every team reward (the paper's Eq. 8); "own" (default since
-    # round 3, docs/POLICY.md "Credit assignment"): only the rewards of drops scout i ordered; "split": half of each
-    # reward to the scout that ordered the drop, half to the scout that found the fire; "finder": all of it to the
-    # finder (a spot nobody had seen goes to the drop's scout in split and finder). Evaluation is always the team's.
+    coarse_target_cells: int = COARSE_TARGET_CELLS  # the coarse grid has about this many cells per side
+    # Whose rewards enter scout i's buffer B_i. "own" (shipped, docs/POLICY.md "Credit assignment"): only the rewards
+    # of drops scout i ordered; "team": every team reward (the paper's Eq. 8). Evaluation is always the team's.
     credit: str = "own"
 
     def __post_init__(self):
-        if self.encoder not in ENCODERS:
-            raise ValueError(f"encoder must be one of {ENCODERS}, got {self.encoder!r}")
         if self.credit not in CREDITS:
             raise ValueError(f"credit must be one of {CREDITS}, got {self.credit!r}")
-        if self.guide not in ("", "myopic", "coop"):
-            raise ValueError(f"guide must be myopic or coop (or empty), got {self.guide!r}")
-
-    def guide_probability(self, episode: int) -> float:
-        """Share of behaviour decisions taken by the guide heuristic (decays with epsilon)."""
-        if not self.guide:
-            return 0.0
-        n = max(self.episodes * self.eps_decay_fraction, 1.0)
-        return self.guide_start * max(1.0 - episode / n, 0.0)
 
     def learning_rate(self, episode: int) -> float:
         if self.lr_end is None:
@@ -126,44 +99,37 @@ class Features:
     obs_index: np.ndarray
     obs_value: np.ndarray
     g: np.ndarray
-    cells: np.ndarray  # (l + 1,)
+    cells: np.ndarray  # (l + 1, 2) action rows, -1 = none
     f: np.ndarray  # (l + 1, N_ACTION_FEATURES)
 
 
-def _n_features(encoder: str) -> int:
-    return N_ACTION_FEATURES + 1 if encoder == ENCODER_V3 else N_ACTION_FEATURES
+def _grid(m: MapSpec, pool: int | None) -> CoarseGrid:
+    return CoarseGrid.for_map(m) if pool is None else CoarseGrid(m, pool)
 
 
-def featurize(inp: ObservationInput, team: TeamModel, encoder: str = ENCODER_V1, pool: int = 1) -> Features:
-    """The network input of one decision for ``encoder`` (v2/v3 need the coarse grid's ``pool``)."""
-    if encoder in COARSE_ENCODERS:  # the hot paths (acting, training) keep one encoder per net: featurize_for
-        return Features(*FastEncoderV2(CoarseGrid(inp.map, pool), team, _n_features(encoder))(inp))
-    return featurize_reference(inp, team, encoder, pool)
+def featurize(inp: ObservationInput, team: TeamModel, pool: int | None = None) -> Features:
+    """The network input of one decision (compiled encoder); ``pool``: a net's ``pool_cells``, default the map's.
+
+    The hot paths (acting, training) keep one compiled encoder per net: :func:`featurize_for`.
+    """
+    return Features(*FastEncoderV2(_grid(inp.map, pool), team)(inp))
 
 
-def featurize_reference(inp: ObservationInput, team: TeamModel, encoder: str = ENCODER_V1, pool: int = 1) -> Features:
+def featurize_reference(inp: ObservationInput, team: TeamModel, pool: int | None = None) -> Features:
     """Same as :func:`featurize`, built from the readable per-part encoders (the tests' reference)."""
     fa = fire_arrays(inp)
-    g, f = global_features(inp, team, fa), action_features(inp, team, fa)
-    if encoder in COARSE_ENCODERS:
-        grid = CoarseGrid(inp.map, pool)
-        idx, val = relative_observation(inp, grid, fa)
-        if encoder == ENCODER_V3:
-            extra = np.concatenate([[0.0], other_scout_travel(inp, team, fa)]).astype(np.float32)
-            f = np.concatenate([f, extra[:, None]], axis=1)
-        return Features(idx, val, g, relative_action_rows(inp, grid, fa), f)
-    so = encode_observation(inp, fa)
-    return Features(so.index, so.value, g, action_cells(inp, fa), f)
+    grid = _grid(inp.map, pool)
+    idx, val = relative_observation(inp, grid, fa)
+    return Features(idx, val, global_features(inp, team, fa), relative_action_rows(inp, grid, fa),
+                    action_features(inp, team, fa))
 
 
 def featurize_for(net: FactoredQNet, inp: ObservationInput, team: TeamModel) -> Features:
-    if net.encoder in COARSE_ENCODERS:
-        enc = getattr(net, "_fast_encoder", None)
-        if enc is None or enc.team is not team or enc.grid.map != inp.map:
-            enc = FastEncoderV2(CoarseGrid(inp.map, net.pool_cells), team, net.n_action_features)
-            object.__setattr__(net, "_fast_encoder", enc)  # a plain attribute, not a sub-module or buffer
-        return Features(*enc(inp))
-    return featurize(inp, team, net.encoder, net.pool_cells)
+    enc = getattr(net, "_fast_encoder", None)
+    if enc is None or enc.team is not team or enc.grid.map != inp.map:
+        enc = FastEncoderV2(CoarseGrid(inp.map, net.pool_cells), team)
+        object.__setattr__(net, "_fast_encoder", enc)  # a plain attribute, not a sub-module or buffer
+    return Features(*enc(inp))
 
 
 def _square_map(n_cells: int) -> MapSpec:
@@ -175,12 +141,9 @@ def _square_map(n_cells: int) -> MapSpec:
 
 def make_net(map_spec: MapSpec | int, cfg: TrainConfig) -> FactoredQNet:
     m = map_spec if isinstance(map_spec, MapSpec) else _square_map(int(map_spec))
-    if cfg.encoder == ENCODER_V1:
-        return FactoredQNet(m.n_cells, K_MAPS, N_GLOBAL, N_ACTION_FEATURES, cfg.hidden1, cfg.hidden2)
     grid = CoarseGrid.for_map(m, cfg.coarse_target_cells)
-    return FactoredQNet(m.n_cells, K_MAPS, N_GLOBAL, _n_features(cfg.encoder), cfg.hidden1, cfg.hidden2,
-                        encoder=cfg.encoder, n_obs_inputs=grid.n_obs, n_action_rows=grid.n_act, action_slots=2,
-                        pool_cells=grid.pool)
+    return FactoredQNet(m.n_cells, K_MAPS, N_GLOBAL, N_ACTION_FEATURES, cfg.hidden1, cfg.hidden2,
+                        n_obs_inputs=grid.n_obs, n_action_rows=grid.n_act, pool_cells=grid.pool)
 
 
 class ReplayBuffer:
@@ -216,7 +179,7 @@ def _batch(pairs: list[tuple[Features, int]]):
         torch.from_numpy(offs),
         torch.from_numpy(np.concatenate([p.obs_value for p, _ in pairs])),
         torch.from_numpy(np.stack([p.g for p, _ in pairs])),
-        torch.from_numpy(np.array([p.cells[a] for p, a in pairs], dtype=np.int64)),  # (B,) or (B, slots)
+        torch.from_numpy(np.array([p.cells[a] for p, a in pairs], dtype=np.int64)),  # (B, slots)
         torch.from_numpy(np.stack([p.f[a] for p, a in pairs])),
     )
 
@@ -272,12 +235,3 @@ class Learner:
         if self.steps % self.cfg.target_update_interval == 0:
             self.target.load_state_dict(self.net.state_dict())
         return float(loss.detach())
-
-
-def config_from_dict(d: dict) -> TrainConfig:
-    names = {f.name for f in dataclasses.fields(TrainConfig)}
-    return TrainConfig(**{k: v for k, v in d.items() if k in names})
-
-
-def discount(gamma: float, dt: float) -> float:
-    return math.pow(gamma, dt)

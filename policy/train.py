@@ -25,7 +25,7 @@ from .api import PolicyError, SartsaPolicy, save_checkpoint
 from .core import EnvConfig, FirefightCore
 from .encoding import MapSpec
 from .rollout import run_learning_episode, run_policy_episode
-from .sartsa import Learner, ReplayBuffer, TrainConfig
+from .sartsa import CREDITS, Learner, ReplayBuffer, TrainConfig
 
 __all__ = ["train", "main", "TRAIN_SEED_BASE", "plot_learning_curve"]
 
@@ -54,11 +54,6 @@ def train(scenario, cfg: TrainConfig, out: Path, env_cfg: EnvConfig | None = Non
     learner = Learner(MapSpec.from_scenario(scenario), cfg.train_gamma_per_s or core.gamma, cfg)
     replay = ReplayBuffer(cfg.replay_capacity, cfg.seed)
     rng = np.random.default_rng([cfg.seed, 11])
-    guide = None
-    if cfg.guide:
-        from .api import load_policy
-
-        guide = load_policy(cfg.guide, scenario)
     meta = {"train_config": dataclasses.asdict(cfg), "env_config": dataclasses.asdict(env_cfg),
             "scenario": scenario_to_dict(scenario), "scenario_name": scenario.name}
     (out / "config.json").write_text(json.dumps(meta, indent=2))
@@ -76,7 +71,7 @@ def train(scenario, cfg: TrainConfig, out: Path, env_cfg: EnvConfig | None = Non
                 eps = cfg.epsilon(ep)
                 learner.set_learning_rate(cfg.learning_rate(ep))
                 m = run_learning_episode(core, TRAIN_SEED_BASE + 100_000 * cfg.seed + ep, learner, eps, rng,
-                                         replay.add, guide, cfg.guide_probability(ep))
+                                         replay.add)
                 t_act += time.perf_counter() - t0
                 losses = []
                 if len(replay) >= cfg.warmup_transitions:
@@ -157,16 +152,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--updates-per-episode", type=int, default=TrainConfig.updates_per_episode)
     ap.add_argument("--eval-every", type=int, default=250, help="greedy evaluation every N episodes (0: never)")
     ap.add_argument("--checkpoint-every", type=int, default=500)
-    ap.add_argument("--encoder", default=TrainConfig.encoder,
-                    choices=("landscape-v1", "coarse-relative-v2", "coarse-relative-v3"),
-                    help="observation/action encoding (policy.relative; v1 = full-grid maps)")
-    ap.add_argument("--credit", default=TrainConfig.credit, choices=("team", "own", "split", "finder"),
-                    help="reward buffer B_i: every team reward (paper) or only the drops this scout ordered")
+    ap.add_argument("--credit", default=TrainConfig.credit, choices=CREDITS,
+                    help="reward buffer B_i: the drops this scout ordered (own) or every team reward (team, paper)")
     ap.add_argument("--train-gamma", type=float, default=TrainConfig.train_gamma_per_s,
                     help="discount per second used for learning (default: the scenario's mission.gamma_per_s)")
-    ap.add_argument("--guide", default="", choices=("", "myopic", "coop"),
-                    help="heuristic that takes a decaying share of the behaviour actions (default: none)")
-    ap.add_argument("--guide-start", type=float, default=TrainConfig.guide_start)
     ap.add_argument("--lr", type=float, default=TrainConfig.lr)
     ap.add_argument("--lr-end", type=float, default=TrainConfig.lr_end,
                     help="decay the learning rate linearly to this value over the run (default: constant)")
@@ -181,9 +170,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         sc = load_scenario(args.scenario, **parse_overrides(args.set))
         cfg = TrainConfig(episodes=args.episodes, seed=args.seed, updates_per_episode=args.updates_per_episode,
-                          eval_every=args.eval_every, encoder=args.encoder, lr=args.lr, lr_end=args.lr_end,
+                          eval_every=args.eval_every, lr=args.lr, lr_end=args.lr_end,
                           credit=args.credit, target_update_interval=args.target_update_interval,
-                          train_gamma_per_s=args.train_gamma, guide=args.guide, guide_start=args.guide_start)
+                          train_gamma_per_s=args.train_gamma)
         summary = train(sc, cfg, args.out, quiet=args.quiet, checkpoint_every=args.checkpoint_every)
     except (ScenarioError, PolicyError, ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)

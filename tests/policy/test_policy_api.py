@@ -113,3 +113,37 @@ def test_epsilon_greedy_frequencies():
     acts = np.array([EpsilonGreedy(0.6).act(inp, rng) for _ in range(4000)])
     assert abs((acts > 0).mean() - 0.6) < 0.03
     assert np.all(np.abs(np.bincount(acts[acts > 0], minlength=5)[1:] / (acts > 0).sum() - 0.25) < 0.03)
+
+
+@pytest.mark.parametrize("arch, train_config, needle", [
+    ({"encoder": "landscape-v1"}, {}, "'landscape-v1'"),
+    ({"encoder": "coarse-relative-v3", "n_action_features": 10}, {}, "'coarse-relative-v3'"),
+    ({"encoder": None}, {}, "'landscape-v1'"),  # round 1 wrote no encoder field: the full-grid one
+    ({}, {"credit": "split"}, "'split'"),
+    ({}, {"credit": "finder"}, "'finder'"),
+])
+def test_a_checkpoint_of_a_removed_experiment_is_a_clear_error(tmp_path, arch, train_config, needle):
+    import torch
+
+    ck = torch.load(DEFAULT_CHECKPOINT.with_name("sartsa_test.pt"), map_location="cpu", weights_only=True)
+    ck["arch"].update(arch)
+    if ck["arch"]["encoder"] is None:
+        del ck["arch"]["encoder"]
+    ck["meta"]["train_config"].update(train_config)
+    path = tmp_path / "old.pt"
+    torch.save(ck, path)
+    with pytest.raises(PolicyError, match="removed") as err:
+        load_policy(str(path), load_scenario("test"))
+    assert needle in str(err.value) and "old.pt" in str(err.value) and "experiments-round3" in str(err.value)
+
+
+def test_train_config_has_one_encoder_and_the_two_shipped_credit_modes():
+    from policy.sartsa import CREDITS, TrainConfig
+
+    assert CREDITS == ("own", "team") and TrainConfig().credit == "own"
+    for gone in ("split", "finder"):
+        with pytest.raises(ValueError, match=gone):
+            TrainConfig(credit=gone)
+    for gone in ("encoder", "guide", "gamma_unit"):
+        with pytest.raises(TypeError):
+            TrainConfig(**{gone: "x"})

@@ -16,7 +16,7 @@ from policy.core import FirefightCore
 from policy.durations import TeamModel
 from policy.encoding import KnownFire, MapSpec, ObservationInput, TankerInfo
 from policy.qnet import NumpyQ, dense_forward, dense_input_rows
-from policy.sartsa import ENCODER_V2, ENCODER_V3, TrainConfig, featurize_for, featurize_reference, make_net
+from policy.sartsa import TrainConfig, featurize, featurize_for, featurize_reference, make_net
 
 
 def _same(a, b):
@@ -26,29 +26,27 @@ def _same(a, b):
         assert np.array_equal(x, y), (name, x, y)
 
 
-@pytest.mark.parametrize("name,encoder", [("paper", ENCODER_V2), ("demo", ENCODER_V2), ("test", ENCODER_V2),
-                                          ("paper", ENCODER_V3), ("test", ENCODER_V3)])
-def test_fast_encoder_equals_reference_on_whole_episodes(name, encoder):
+@pytest.mark.parametrize("name", ["paper", "demo", "test"])
+def test_fast_encoder_equals_reference_on_whole_episodes(name):
     sc = load_scenario(name)
     core = FirefightCore(sc)
-    net = make_net(MapSpec.from_scenario(sc), TrainConfig(encoder=encoder))
+    net = make_net(MapSpec.from_scenario(sc), TrainConfig())
     rng, pol, n = np.random.default_rng(3), EpsilonGreedy(0.7), 0
     for seed in range(11, 19):
         core.reset(seed)
         while not core.done and n < 400:
             inp = core.observation_input()
-            _same(featurize_for(net, inp, core.team), featurize_reference(inp, core.team, encoder, net.pool_cells))
+            _same(featurize_for(net, inp, core.team), featurize_reference(inp, core.team, net.pool_cells))
             core.step(pol.act(inp, rng))
             n += 1
     assert n > 20
 
 
-@pytest.mark.parametrize("encoder", [ENCODER_V2, ENCODER_V3])
-def test_fast_encoder_edge_cases_no_fires_no_tankers_clipped_points(encoder):
+def test_fast_encoder_edge_cases_no_fires_no_tankers_clipped_points():
     sc = load_scenario("test")
     team = TeamModel.from_scenario(sc)
     m = MapSpec(20, 10, 10.0)
-    net = make_net(m, TrainConfig(encoder=encoder))
+    net = make_net(m, TrainConfig())
     fires = (KnownFire(0, -50.0, 500.0, 700.0, 3.0, 5, True, 1, 0.3, 0.05),  # off the map: clipped
              KnownFire(4, 12.0, 31.0, 0.0, 0.0, 0, False, 0, 0.0, 0.1),  # zero intensity and std: dropped entries
              KnownFire(9, 199.9, 99.9, 1200.0, 250.0, 2, False, -1, 99.0, 1.0))  # faster than the tankers
@@ -60,13 +58,14 @@ def test_fast_encoder_edge_cases_no_fires_no_tankers_clipped_points(encoder):
                     if agent >= len(scouts):
                         continue
                     inp = ObservationInput(100.0, m, fs, scouts, tk, agent, 0.25)
-                    _same(featurize_for(net, inp, team), featurize_reference(inp, team, encoder, net.pool_cells))
+                    _same(featurize_for(net, inp, team), featurize_reference(inp, team, net.pool_cells))
+                    _same(featurize(inp, team, net.pool_cells), featurize_reference(inp, team, net.pool_cells))
 
 
 def test_q_kernel_matches_numpy_and_dense_forward():
     sc = load_scenario("paper")
     core = FirefightCore(sc)
-    net = make_net(MapSpec.from_scenario(sc), TrainConfig(encoder=ENCODER_V2))
+    net = make_net(MapSpec.from_scenario(sc), TrainConfig())
     with torch.no_grad():  # non-trivial action rows (they start at zero)
         net.act.weight.normal_(0.0, 0.05)
         net.act.weight[net.n_act].zero_()
@@ -89,16 +88,3 @@ def test_q_kernel_matches_numpy_and_dense_forward():
         checked += 1
     assert checked == 60
 
-
-def test_v3_other_scout_feature_by_hand():
-    sc = load_scenario("paper")
-    team = TeamModel.from_scenario(sc)
-    m = MapSpec.from_scenario(sc)
-    net = make_net(m, TrainConfig(encoder=ENCODER_V3))
-    fires = (KnownFire(0, 100.0, 100.0, 500.0, 2.0, 0, False, 1), KnownFire(1, 900.0, 900.0, 500.0, 2.0, 0, False, 0))
-    scouts = ((0.0, 0.0), (100.0, 400.0), (900.0, 600.0))  # scout 0 decides; 1 and 2 are the others
-    inp = ObservationInput(0.0, m, fires, scouts, (TankerInfo(0.0, 0.0, 0.0, 4),), 0)
-    f = featurize_for(net, inp, team).f
-    v = team.scout_speed_m_s
-    assert f.shape[1] == 10 and f[0, 9] == 0.0
-    np.testing.assert_allclose(f[1:, 9], [300.0 / v / 100.0, 300.0 / v / 100.0], rtol=1e-6)  # 300 m for both

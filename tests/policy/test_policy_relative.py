@@ -83,7 +83,7 @@ def test_action_rows_point_at_the_absolute_and_relative_cells():
 def test_factored_v2_q_all_equals_dense_forward_on_real_encodings():
     grid = CoarseGrid(MAP, 4)
     torch.manual_seed(0)
-    net = FactoredQNet(MAP.n_cells, 4, 4, 9, encoder="coarse-relative-v2", n_obs_inputs=grid.n_obs,
+    net = FactoredQNet(MAP.n_cells, 4, 4, 9, 128, 32, encoder="coarse-relative-v2", n_obs_inputs=grid.n_obs,
                        n_action_rows=grid.n_act, action_slots=2, pool_cells=4)
     with torch.no_grad():
         for p in net.parameters():
@@ -110,7 +110,7 @@ def test_factored_v2_q_all_equals_dense_forward_on_real_encodings():
         np.testing.assert_allclose(NumpyQ(net).q_all(idx, val, g, rows, f), want, rtol=1e-4, atol=1e-5)
 
 
-def test_shipped_v1_demo_checkpoint_still_loads_and_acts_next_to_v2():
+def test_shipped_demo_checkpoint_loads_and_acts():
     from contracts.scenario import load_scenario
     from policy import load_policy
     from policy.core import FirefightCore
@@ -124,4 +124,4 @@ def test_shipped_v1_demo_checkpoint_still_loads_and_acts_next_to_v2():
     inp = core.observation_input()
     q = pol.q_values(inp)
     assert q.shape == (1 + len(inp.fires),) and np.all(np.isfinite(q))
-    assert pol.net.encoder in ("landscape-v1", "coarse-relative-v2")
+    assert pol.net.encoder == "coarse-relative-v2"

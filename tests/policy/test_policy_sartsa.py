@@ -15,19 +15,15 @@ from policy.train import train
 
 
 class _Spy(FirefightCore):
-    """Records every decision (agent, time), every drop (time, ordering scout) and who first saw each spot."""
+    """Records every decision (agent, time) and every drop (time, ordering scout)."""
 
     def step(self, action):
         self.decisions.append((self.current, self.t))
         super().step(action)
 
     def reset(self, seed):
-        self.decisions, self.drops, self.first_seen = [], [], {}
+        self.decisions, self.drops = [], []
         super().reset(seed)
-
-    def _observe(self, spot_id, t, who, pos_std, vel_std):
-        self.first_seen.setdefault(spot_id, who)
-        super()._observe(spot_id, t, who, pos_std, vel_std)
 
     def _do_drop(self, k, tid, pe, pn, heading, scout):
         self.drops.append((self.t, scout))
@@ -44,25 +40,17 @@ def _brute_shares(core: _Spy, credit: str) -> list[dict[int, float]]:
         assert math.isclose(ev.t_s, t_k, abs_tol=1e-9)
         dropper = [s for t, s in core.drops if math.isclose(t, t_k, abs_tol=1e-9)]
         assert len(set(dropper)) == 1  # kills happen inside one drop
-        finder = core.first_seen.get(ev.spot_id, -1)
         w = {}
         for j in range(core.n_scouts):
             if credit == "team":
                 w[j] = 1.0
-            elif credit == "own":
+            else:  # own
                 w[j] = float(j == dropper[0])
-            elif finder < 0:  # nobody had seen it: the drop's scout takes all
-                w[j] = float(j == dropper[0])
-            elif credit == "finder":
-                w[j] = float(j == finder)
-            else:
-                w[j] = 0.5 * (j == dropper[0]) + 0.5 * (j == finder)
         out.append(w)
     return out
 
 
-@pytest.mark.parametrize("credit,train_gamma", [("team", None), ("own", None), ("split", None), ("finder", None),
-                                                 ("team", 0.999)])
+@pytest.mark.parametrize("credit,train_gamma", [("team", None), ("own", None), ("team", 0.999)])
 def test_reward_buffers_and_time_gaps_match_a_brute_force_timeline(credit, train_gamma):
     sc = load_scenario("paper")
     core = _Spy(sc)
@@ -151,17 +139,3 @@ def test_time_limit_cut_bootstraps_and_a_real_end_does_not():
             break
     assert core2.terminated and stored2[-1][6]
 
-
-def test_guided_behaviour_with_share_one_flies_the_guide_itself():
-    from policy.rollout import run_policy_episode
-
-    sc = load_scenario("paper")
-    core = FirefightCore(sc)
-    guide = load_policy("coop", sc)
-    want, _ = run_policy_episode(core, 9, guide, np.random.default_rng(0))
-    learner = Learner(sc.map.width_cells * sc.map.height_cells, core.gamma, TrainConfig())
-    got = run_learning_episode(core, 9, learner, 1.0, np.random.default_rng(1), None, guide, 1.0)
-    assert got == want  # every behaviour action was the guide's, even with epsilon = 1
-    cfg = TrainConfig(episodes=100, guide="coop", guide_start=0.5)
-    assert cfg.guide_probability(0) == 0.5 and cfg.guide_probability(60) == 0.0
-    assert TrainConfig().guide_probability(0) == 0.0
