@@ -35,12 +35,12 @@ def _free_tcp() -> int:
 
 def _pick_policy(scenario: str) -> tuple[str, str]:
     from contracts.scenario import load_scenario
-    from mission.policies import PolicySpecError, resolve_policy
+    from policy import PolicyError, load_policy
 
     try:
-        resolve_policy("sartsa", load_scenario(scenario))
+        load_policy("sartsa", load_scenario(scenario))
         return "sartsa", ""
-    except PolicySpecError as exc:
+    except PolicyError as exc:
         return "myopic", f" (sartsa unavailable for {scenario}: {str(exc).split(';')[0]})"
 
 

@@ -32,12 +32,12 @@ from contracts.bus import DEFAULT_LISTEN, Bus, BusError
 from contracts.links import LinkUrlError, parse_link_url
 from contracts.scenario import ScenarioError, load_scenario, scenario_to_toml
 from models.geo import LocalFrame
+from policy import PolicyError, load_policy
 
 from .actuator import LinkActuator
 from .core import CORE_TYPES, MissionCore
 from .link import FleetLink, LinkError
 from .planning import PlannerBridge
-from .policies import PolicySpecError, resolve_policy
 from .recorder import Recorder
 from .score import Scorer
 
@@ -383,8 +383,8 @@ def main(argv: list[str] | None = None) -> int:
         for fwd in args.forward:
             parse_link_url(fwd, ("udp", "udpout"))
         seed = sc.seed if args.seed is None else args.seed
-        policy = resolve_policy(args.policy, sc)
-    except (ScenarioError, PolicySpecError, LinkError, LinkUrlError) as exc:
+        policy = load_policy(args.policy, sc)
+    except (ScenarioError, PolicyError, LinkError, LinkUrlError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     return GroundStation(args, sc, policy, seed).run()
