@@ -1,6 +1,6 @@
 """Benchmark: offline analysis of a 30-minute demo mission log against a plain pass of the mcap reader.
 
-The log is written once per run by :func:`mission.analyze.synthlog.write_synthetic_run` on the
+The log is written once per run by ``write_synthetic_run`` of the test fixture tests/mission/synthlog.py on the
 ``demo`` scenario (3 scouts, 2 tankers, 1800 s of sim time, vehicle states at 2 Hz, every bus
 topic, and MAVLink records at 20 Hz per vehicle -- the rate of a real SITL flight's log) through
 the ground station's recorder. Baselines in the same run: ``mcap.reader`` iterating every
@@ -9,13 +9,26 @@ message without decoding, and the same pass plus ``json.loads`` of every payload
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 __all__ = ["run"]
+
+SYNTHLOG = Path(__file__).resolve().parent.parent / "tests" / "mission" / "synthlog.py"
+
+
+def _write_synthetic_run():
+    """The test fixture's ``write_synthetic_run`` (a scripted mission simulator; not part of the product)."""
+    spec = importlib.util.spec_from_file_location("synthlog", SYNTHLOG)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules.setdefault("synthlog", mod)
+    spec.loader.exec_module(mod)
+    return mod.write_synthetic_run
 
 
 def _median_s(fn, reps: int) -> float:
@@ -32,8 +45,9 @@ def run(quick: bool = False) -> str:
 
     from mission.analyze.metrics import compute_metrics
     from mission.analyze.report import build_report
-    from mission.analyze.synthlog import write_synthetic_run
     from mission.logread import read_run
+
+    write_synthetic_run = _write_synthetic_run()
 
     reps = 1 if quick else 5
     duration_s = 300.0 if quick else 1800.0

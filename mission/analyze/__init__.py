@@ -1,8 +1,8 @@
 """Offline analysis of recorded missions: ``python -m mission.analyze logs/<run-id>/`` (docs/ANALYSIS.md).
 
 ``metrics`` recomputes the mission figures from the raw log messages, ``figures`` draws them,
-``report`` writes the Markdown report / comparison / CSV tables, ``synthlog`` writes a scripted
-mission log over a real fire world (tests, benchmark). The log reader is :mod:`mission.logread`.
+``report`` writes the Markdown report / comparison / CSV tables. The log reader is
+:mod:`mission.logread`; the scripted mission log the tests analyse is tests/mission/synthlog.py.
 """
 
 from mission.analyze.metrics import compute_metrics

@@ -1,7 +1,7 @@
 """mission.analyze on a recorded short mission: every reported number against an independent recomputation.
 
 The log is written by the ground station's recorder (mission.recorder) from a scripted team over
-a real FireWorld (mission.analyze.synthlog). The reference numbers here are computed a second,
+a real FireWorld (tests/mission/synthlog.py). The reference numbers here are computed a second,
 brute-force way: messages read back with mcap's own indexed reader, tables with pandas, fire
 positions and drop hits from a fresh FireWorld that replays the recorded drops (the world's
 retardant draws are keyed by spot and drop number, so the replay is exact), and, for the
@@ -23,10 +23,10 @@ import pandas as pd
 import pytest
 from matplotlib.image import imread
 from mcap.reader import make_reader
+from synthlog import write_synthetic_run
 
 from mission.analyze.__main__ import main as analyze_main
 from mission.analyze.metrics import METRICS
-from mission.analyze.synthlog import write_synthetic_run
 from mission.logread import LogError, read_run
 from models.world import DropFootprint, FireWorld
 

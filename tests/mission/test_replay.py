@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 import zenoh
 from mcap.reader import make_reader
+from synthlog import write_synthetic_run
 
 from contracts import topics
-from mission.analyze.synthlog import write_synthetic_run
 from mission.replay import ReplaySample, load_samples, main, replay, zenoh_key_of_topic
 
 REPO = Path(__file__).resolve().parents[2]

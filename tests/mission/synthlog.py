@@ -1,4 +1,8 @@
-"""A synthetic but physically consistent mission log, for tests, benchmarks and trying the analysis.
+"""A synthetic but physically consistent mission log: a test fixture (tests/mission, and the analysis benchmark).
+
+Not part of the product: it is a third, scripted mission simulator, so it lives with the tests
+(``from synthlog import write_synthetic_run`` in tests/mission; ``benchmarks/bench_analyze.py``
+loads it from this path).
 
 The fire truth is a real :class:`models.world.FireWorld` (real spread, growth, retardant drops); the
 team is a scripted kinematic stand-in for the ground station: scouts sweep a lawnmower pattern
@@ -12,7 +16,7 @@ What is *not* real, and why that is fine here: association is by truth id (no cl
 dispatcher reads truth to know whether a fire is still alive, and the aircraft are points.
 This module exists so the log *reader and analysis* can be tested against a log whose truth is
 known independently (the world object is returned); the recorder and the mission logic are
-tested elsewhere (tests/mission). Every payload follows mission/topics.py exactly.
+tested elsewhere (tests/mission). Every payload follows contracts/topics.py exactly.
 """
 
 from __future__ import annotations
