@@ -30,6 +30,8 @@ from .sartsa import CREDITS, Learner, ReplayBuffer, TrainConfig
 __all__ = ["train", "main", "TRAIN_SEED_BASE", "plot_learning_curve"]
 
 TRAIN_SEED_BASE = 10_000_000
+CHECKPOINT_EVERY = 500  # episodes between periodic checkpoints
+CLI_EVAL_EVERY = 250  # the CLI draws a greedy learning curve; library calls (tests, sweeps) default to none
 GREEDY_EVAL_SEEDS = (5_000_001, 5_000_002, 5_000_003, 5_000_004, 5_000_005)
 CSV_FIELDS = ["episode", "epsilon", "discounted_reward", "total_reward", "t_find_all_s", "t_extinguish_all_s",
               "n_decisions", "loss", "wall_s", "greedy_reward"]
@@ -45,7 +47,7 @@ def _progress(total: int, quiet: bool):
 
 
 def train(scenario, cfg: TrainConfig, out: Path, env_cfg: EnvConfig | None = None, quiet: bool = False,
-          checkpoint_every: int = 500) -> dict:
+          checkpoint_every: int = CHECKPOINT_EVERY) -> dict:
     """The whole training run (Alg. 1); returns a summary dict (also written into the checkpoint)."""
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(1)  # tiny batches: a second thread only adds synchronisation on a shared CPU
@@ -147,11 +149,12 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m policy.train", description=__doc__.split("\n")[0])
     ap.add_argument("--scenario", default="paper", help="shipped scenario name or TOML path")
     ap.add_argument("--episodes", type=int, default=TrainConfig.episodes)
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seed", type=int, default=TrainConfig.seed)
     ap.add_argument("--out", required=True, type=Path, help="output directory")
     ap.add_argument("--updates-per-episode", type=int, default=TrainConfig.updates_per_episode)
-    ap.add_argument("--eval-every", type=int, default=250, help="greedy evaluation every N episodes (0: never)")
-    ap.add_argument("--checkpoint-every", type=int, default=500)
+    ap.add_argument("--eval-every", type=int, default=CLI_EVAL_EVERY,
+                    help=f"greedy evaluation every N episodes (0: never; TrainConfig's is {TrainConfig.eval_every})")
+    ap.add_argument("--checkpoint-every", type=int, default=CHECKPOINT_EVERY)
     ap.add_argument("--credit", default=TrainConfig.credit, choices=CREDITS,
                     help="reward buffer B_i: the drops this scout ordered (own) or every team reward (team, paper)")
     ap.add_argument("--train-gamma", type=float, default=TrainConfig.train_gamma_per_s,
