@@ -25,11 +25,13 @@ from .api import PolicyError, SartsaPolicy, save_checkpoint
 from .core import EnvConfig, FirefightCore
 from .encoding import MapSpec
 from .rollout import run_learning_episode, run_policy_episode
-from .sartsa import Learner, ReplayBuffer, TrainConfig
+from .sartsa import CREDITS, Learner, ReplayBuffer, TrainConfig
 
 __all__ = ["train", "main", "TRAIN_SEED_BASE", "plot_learning_curve"]
 
 TRAIN_SEED_BASE = 10_000_000
+CHECKPOINT_EVERY = 500  # episodes between periodic checkpoints
+CLI_EVAL_EVERY = 250  # the CLI draws a greedy learning curve; library calls (tests, sweeps) default to none
 GREEDY_EVAL_SEEDS = (5_000_001, 5_000_002, 5_000_003, 5_000_004, 5_000_005)
 CSV_FIELDS = ["episode", "epsilon", "discounted_reward", "total_reward", "t_find_all_s", "t_extinguish_all_s",
               "n_decisions", "loss", "wall_s", "greedy_reward"]
@@ -45,7 +47,7 @@ def _progress(total: int, quiet: bool):
 
 
 def train(scenario, cfg: TrainConfig, out: Path, env_cfg: EnvConfig | None = None, quiet: bool = False,
-          checkpoint_every: int = 500) -> dict:
+          checkpoint_every: int = CHECKPOINT_EVERY) -> dict:
     """The whole training run (Alg. 1); returns a summary dict (also written into the checkpoint)."""
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(1)  # tiny batches: a second thread only adds synchronisation on a shared CPU
@@ -54,11 +56,6 @@ def train(scenario, cfg: TrainConfig, out: Path, env_cfg: EnvConfig | None = Non
     learner = Learner(MapSpec.from_scenario(scenario), cfg.train_gamma_per_s or core.gamma, cfg)
     replay = ReplayBuffer(cfg.replay_capacity, cfg.seed)
     rng = np.random.default_rng([cfg.seed, 11])
-    guide = None
-    if cfg.guide:
-        from .api import load_policy
-
-        guide = load_policy(cfg.guide, scenario)
     meta = {"train_config": dataclasses.asdict(cfg), "env_config": dataclasses.asdict(env_cfg),
             "scenario": scenario_to_dict(scenario), "scenario_name": scenario.name}
     (out / "config.json").write_text(json.dumps(meta, indent=2))
@@ -76,7 +73,7 @@ def train(scenario, cfg: TrainConfig, out: Path, env_cfg: EnvConfig | None = Non
                 eps = cfg.epsilon(ep)
                 learner.set_learning_rate(cfg.learning_rate(ep))
                 m = run_learning_episode(core, TRAIN_SEED_BASE + 100_000 * cfg.seed + ep, learner, eps, rng,
-                                         replay.add, guide, cfg.guide_probability(ep))
+                                         replay.add)
                 t_act += time.perf_counter() - t0
                 losses = []
                 if len(replay) >= cfg.warmup_transitions:
@@ -152,21 +149,16 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m policy.train", description=__doc__.split("\n")[0])
     ap.add_argument("--scenario", default="paper", help="shipped scenario name or TOML path")
     ap.add_argument("--episodes", type=int, default=TrainConfig.episodes)
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seed", type=int, default=TrainConfig.seed)
     ap.add_argument("--out", required=True, type=Path, help="output directory")
     ap.add_argument("--updates-per-episode", type=int, default=TrainConfig.updates_per_episode)
-    ap.add_argument("--eval-every", type=int, default=250, help="greedy evaluation every N episodes (0: never)")
-    ap.add_argument("--checkpoint-every", type=int, default=500)
-    ap.add_argument("--encoder", default=TrainConfig.encoder,
-                    choices=("landscape-v1", "coarse-relative-v2", "coarse-relative-v3"),
-                    help="observation/action encoding (policy.relative; v1 = full-grid maps)")
-    ap.add_argument("--credit", default=TrainConfig.credit, choices=("team", "own", "split", "finder"),
-                    help="reward buffer B_i: every team reward (paper) or only the drops this scout ordered")
+    ap.add_argument("--eval-every", type=int, default=CLI_EVAL_EVERY,
+                    help=f"greedy evaluation every N episodes (0: never; TrainConfig's is {TrainConfig.eval_every})")
+    ap.add_argument("--checkpoint-every", type=int, default=CHECKPOINT_EVERY)
+    ap.add_argument("--credit", default=TrainConfig.credit, choices=CREDITS,
+                    help="reward buffer B_i: the drops this scout ordered (own) or every team reward (team, paper)")
     ap.add_argument("--train-gamma", type=float, default=TrainConfig.train_gamma_per_s,
                     help="discount per second used for learning (default: the scenario's mission.gamma_per_s)")
-    ap.add_argument("--guide", default="", choices=("", "myopic", "coop"),
-                    help="heuristic that takes a decaying share of the behaviour actions (default: none)")
-    ap.add_argument("--guide-start", type=float, default=TrainConfig.guide_start)
     ap.add_argument("--lr", type=float, default=TrainConfig.lr)
     ap.add_argument("--lr-end", type=float, default=TrainConfig.lr_end,
                     help="decay the learning rate linearly to this value over the run (default: constant)")
@@ -181,9 +173,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         sc = load_scenario(args.scenario, **parse_overrides(args.set))
         cfg = TrainConfig(episodes=args.episodes, seed=args.seed, updates_per_episode=args.updates_per_episode,
-                          eval_every=args.eval_every, encoder=args.encoder, lr=args.lr, lr_end=args.lr_end,
+                          eval_every=args.eval_every, lr=args.lr, lr_end=args.lr_end,
                           credit=args.credit, target_update_interval=args.target_update_interval,
-                          train_gamma_per_s=args.train_gamma, guide=args.guide, guide_start=args.guide_start)
+                          train_gamma_per_s=args.train_gamma)
         summary = train(sc, cfg, args.out, quiet=args.quiet, checkpoint_every=args.checkpoint_every)
     except (ScenarioError, PolicyError, ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
