@@ -8,7 +8,9 @@ detached worktree of that tag::
     python -m policy.evaluate --scenario paper --trials 2 --seed 1 --policies sartsa,myopic,coop,egreedy:0.5 \\
         --report /tmp/r --json paper.json      # likewise demo and test with --trials 3
 
-After the removal they are reproduced bit for bit; the tolerance only allows for another
+After the removal they are reproduced bit for bit, also after issue 13 set the shipped process
+noise to zero (the environment's track spread reads ``estimator.q_pos_m2_s``): on these trials no
+decision changed (a third paper trial does change: sartsa's 3-trial mean moves 67.2459 -> 67.1935); the tolerance only allows for another
 machine's last-bit float differences (one changed decision moves them by far more).
 """
 
