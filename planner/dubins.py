@@ -23,6 +23,18 @@ def _mod(x: float) -> float:
     return x - TWO_PI * math.floor(x / TWO_PI)
 
 
+#: Arcs within this many radians of a full turn are a zero arc that rounding pushed below 0
+#: (-1e-16 wraps to 2 pi - 1e-16: a whole extra circle). Clamping them costs at most
+#: ``1e-9 (R + d)`` metres of end-pose error; a shortest path never holds a full turn.
+_ARC_EPS = 1e-9
+
+
+def _arc(x: float) -> float:
+    """An end arc in [0, 2 pi), clamped at 0 (see ``_ARC_EPS``)."""
+    a = _mod(x)
+    return 0.0 if a >= TWO_PI - _ARC_EPS else a
+
+
 def _yaw(heading_rad: float) -> float:
     return math.pi / 2.0 - heading_rad
 
@@ -54,34 +66,34 @@ def _words(alpha: float, beta: float, d: float):
     p2 = 0.0 if -1e-9 < p2 < 0.0 else p2  # a zero-length straight must not be lost to rounding
     if p2 >= 0:
         th = math.atan2(cb - ca, d + sa - sb)
-        out["LSL"] = (_mod(th - alpha), math.sqrt(p2), _mod(beta - th))
+        out["LSL"] = (_arc(th - alpha), math.sqrt(p2), _arc(beta - th))
     p2 = 2.0 + d * d - 2.0 * cab + 2.0 * d * (sb - sa)
     p2 = 0.0 if -1e-9 < p2 < 0.0 else p2  # a zero-length straight must not be lost to rounding
     if p2 >= 0:
         th = math.atan2(ca - cb, d - sa + sb)
-        out["RSR"] = (_mod(alpha - th), math.sqrt(p2), _mod(th - beta))
+        out["RSR"] = (_arc(alpha - th), math.sqrt(p2), _arc(th - beta))
     p2 = -2.0 + d * d + 2.0 * cab + 2.0 * d * (sa + sb)
     p2 = 0.0 if -1e-9 < p2 < 0.0 else p2  # a zero-length straight must not be lost to rounding
     if p2 >= 0:
         p = math.sqrt(p2)
         th = math.atan2(-ca - cb, d + sa + sb) - math.atan2(-2.0, p)
-        out["LSR"] = (_mod(th - alpha), p, _mod(th - beta))
+        out["LSR"] = (_arc(th - alpha), p, _arc(th - beta))
     p2 = d * d - 2.0 + 2.0 * cab - 2.0 * d * (sa + sb)
     p2 = 0.0 if -1e-9 < p2 < 0.0 else p2  # a zero-length straight must not be lost to rounding
     if p2 >= 0:
         p = math.sqrt(p2)
         th = math.atan2(ca + cb, d - sa - sb) - math.atan2(2.0, p)
-        out["RSL"] = (_mod(alpha - th), p, _mod(beta - th))
+        out["RSL"] = (_arc(alpha - th), p, _arc(beta - th))
     tmp = (6.0 - d * d + 2.0 * cab + 2.0 * d * (sa - sb)) / 8.0
     if abs(tmp) <= 1.0 + 1e-12:
         p = _mod(TWO_PI - math.acos(max(-1.0, min(1.0, tmp))))
-        t = _mod(alpha - math.atan2(ca - cb, d - sa + sb) + p / 2.0)
-        out["RLR"] = (t, p, _mod(alpha - beta - t + p))
+        t = _arc(alpha - math.atan2(ca - cb, d - sa + sb) + p / 2.0)
+        out["RLR"] = (t, p, _arc(alpha - beta - t + p))
     tmp = (6.0 - d * d + 2.0 * cab + 2.0 * d * (sb - sa)) / 8.0
     if abs(tmp) <= 1.0 + 1e-12:
         p = _mod(TWO_PI - math.acos(max(-1.0, min(1.0, tmp))))
-        t = _mod(-alpha + math.atan2(-ca + cb, d + sa - sb) + p / 2.0)
-        out["LRL"] = (t, p, _mod(beta - alpha - t + p))
+        t = _arc(-alpha + math.atan2(-ca + cb, d + sa - sb) + p / 2.0)
+        out["LRL"] = (t, p, _arc(beta - alpha - t + p))
     return out
 
 
@@ -130,7 +142,7 @@ def dubins_to_point(start, point, radius_m: float) -> tuple[float, float]:
         rq = math.hypot(px - cx, py - cy)
         if rq >= r:  # CS: leave the circle on the tangent through the point
             psi_t = math.atan2(py - cy, px - cx) - side * math.acos(r / rq)
-            length = r * _mod(side * (psi_t - psi0)) + math.sqrt(max(rq * rq - r * r, 0.0))
+            length = r * _arc(side * (psi_t - psi0)) + math.sqrt(max(rq * rq - r * r, 0.0))
             if length < best[0]:
                 best = (length, _heading(psi_t + side * math.pi / 2.0))
         if r <= rq <= 3.0 * r and rq > 0:  # CC: second circle tangent to the first, through the point
@@ -140,9 +152,9 @@ def dubins_to_point(start, point, radius_m: float) -> tuple[float, float]:
             for sgn in (1.0, -1.0):
                 c2x, c2y = cx + a * ux - sgn * hh * uy, cy + a * uy + sgn * hh * ux
                 mx, my = (cx + c2x) / 2.0, (cy + c2y) / 2.0
-                arc1 = _mod(side * (math.atan2(my - cy, mx - cx) - psi0))
+                arc1 = _arc(side * (math.atan2(my - cy, mx - cx) - psi0))
                 psi_p = math.atan2(py - c2y, px - c2x)
-                arc2 = _mod(-side * (psi_p - math.atan2(my - c2y, mx - c2x)))
+                arc2 = _arc(-side * (psi_p - math.atan2(my - c2y, mx - c2x)))
                 length = r * (arc1 + arc2)
                 if length < best[0]:
                     best = (length, _heading(psi_p - side * math.pi / 2.0))

@@ -107,3 +107,43 @@ def test_free_heading_path_is_the_best_over_final_headings():
 def test_bad_radius_raises():
     with pytest.raises(ValueError):
         dubins_shortest((0, 0, 0), (1, 1, 0), 0.0)
+
+
+def _right(h):
+    return np.array([math.cos(h), -math.sin(h)])  # unit vector to the right of compass heading h
+
+
+def _turn(pose, side, angle, r):
+    """Fly an arc of ``angle`` rad (side +1 right, -1 left) by rotating about the turn centre."""
+    p, h = np.array(pose[:2]), pose[2]
+    centre = p + side * r * _right(h)
+    h1 = h + side * angle
+    return (*(centre - side * r * _right(h1)), h1 % (2 * math.pi))
+
+
+def _straight(pose, d):
+    return (pose[0] + d * math.sin(pose[2]), pose[1] + d * math.cos(pose[2]), pose[2])
+
+
+@pytest.mark.parametrize("shape", ["turn-straight", "straight-turn", "straight"])
+def test_a_zero_end_arc_is_not_a_full_circle(shape):
+    """A path whose first or last arc is exactly 0 (rounding can make it -1e-16, which wrapped to
+    2 pi: one extra circle in ~1 of 100 such cases): the shortest path is at most the flown one."""
+    rng = np.random.default_rng(3)
+    for _ in range(1500):
+        r = rng.uniform(10.0, 700.0)
+        s = (*rng.uniform(-1000, 1000, 2), rng.uniform(0, 2 * math.pi))
+        side, angle, d = rng.choice([1, -1]), rng.uniform(0.01, 3.0), rng.uniform(0.0, 2000.0)
+        if shape == "turn-straight":
+            g, flown = _straight(_turn(s, side, angle, r), d), r * angle + d
+        elif shape == "straight-turn":
+            g, flown = _turn(_straight(s, d), side, angle, r), r * angle + d
+        else:
+            g, flown = _straight(s, d), d
+        assert dubins_length(s, g, r) <= flown + 1e-6 * (r + d)
+        path = dubins_shortest(s, g, r)
+        assert all(seg >= 0.0 for seg in path.segments_m)
+        assert all(seg < 2 * math.pi * r for w, seg in zip(path.word, path.segments_m) if w != "S")
+        assert math.hypot(*(sample_path(path, 50.0)[-1, :2] - g[:2])) < 1e-5 * (r + d)
+        if shape == "turn-straight":  # the free-heading path to the point is at most as long
+            assert dubins_to_point(s, g[:2], r)[0] <= flown + 1e-6 * (r + d)
