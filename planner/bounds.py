@@ -1,7 +1,9 @@
 """Service-time upper bounds T_UB (paper Sec. V-D, Appendix B), as pure functions.
 
 All functions return ``None`` for "no finite bound" and otherwise a finite time >= 0; they
-never return NaN or a negative time (bad or non-finite inputs give ``None``).
+never return NaN or a negative time (non-finite or out-of-range values give ``None``). Malformed
+calls raise ``ValueError`` naming the argument: an unknown ``case``, an ``alpha`` outside
+(0, 1) or NaN, ``n < 1``, lists of mismatched lengths.
 
 Model of a tanker serving an ordered list (the same model the Monte Carlo tests fly):
 leg ``k`` starts where target ``k-1`` was served; the tanker first spends the leg's turning
@@ -85,6 +87,14 @@ def case1_bounds(path_lengths_m, v_m_s: float, t0_s: float = 0.0) -> np.ndarray 
     return t0_s + np.cumsum(lengths) / v_m_s
 
 
+def _same_length(**lists) -> int:
+    """The common length of the named lists; ``ValueError`` naming them when they differ."""
+    lens = {name: len(x) for name, x in lists.items()}
+    if len(set(lens.values())) > 1:
+        raise ValueError("mismatched lengths: " + ", ".join(f"{k} has {v}" for k, v in lens.items()))
+    return next(iter(lens.values()))
+
+
 def case2_bounds(chords_m, overheads_m, zetas_m_s, v_m_s: float, t0_s: float = 0.0) -> np.ndarray | None:
     """Eq. 24-25 with chained conservative intercepts; per-point arrival bounds.
 
@@ -95,11 +105,12 @@ def case2_bounds(chords_m, overheads_m, zetas_m_s, v_m_s: float, t0_s: float = 0
     ``t0_s``: the tanker waits there until then (fires drift meanwhile). Every step is
     monotone in ``B_{k-1}``, so chaining the bounds bounds the chain.
     """
+    n = _same_length(chords_m=chords_m, overheads_m=overheads_m, zetas_m_s=zetas_m_s)
     if not (math.isfinite(v_m_s) and v_m_s > 0 and math.isfinite(t0_s) and t0_s >= 0):
         return None
     b = float(t0_s)
     z_prev = 0.0
-    out = np.empty(len(chords_m))
+    out = np.empty(n)
     for k, (c, o, z) in enumerate(zip(chords_m, overheads_m, zetas_m_s)):
         if not (c >= 0 and o >= 0 and z >= 0 and _finite(c, o, z)):
             return None
@@ -116,10 +127,11 @@ def case2_bounds(chords_m, overheads_m, zetas_m_s, v_m_s: float, t0_s: float = 0
 def expected_arrivals(start_m, centres_m, velocities_m_s, overheads_m, v_m_s: float,
                       t0_s: float = 0.0) -> np.ndarray | None:
     """Mean-velocity chain of exact intercepts (where to aim); ``(n,)`` times or ``None``."""
+    n = _same_length(centres_m=centres_m, velocities_m_s=velocities_m_s, overheads_m=overheads_m)
     p = np.asarray(start_m, dtype=float)
     t = float(t0_s)
-    out = np.empty(len(centres_m))
-    for k in range(len(centres_m)):
+    out = np.empty(n)
+    for k in range(n):
         t += overheads_m[k] / v_m_s
         q = centres_m[k] + velocities_m_s[k] * t
         tau = intercept_time(q - p, velocities_m_s[k], v_m_s)
@@ -176,15 +188,27 @@ def escape_time(path_length_m: float, n_points: int, zeta_m_s: float, scout_spee
 
 
 def clamp_to_battery(t_ub_s: float | None, battery_s: float) -> float | None:
-    """``T_UB <- min(T_UB, remaining battery)`` (end of Sec. V-D)."""
-    if t_ub_s is None:
+    """The battery check of Sec. V-D: ``T_UB`` when the battery covers it, else ``None``.
+
+    The paper writes ``T_UB <- min(T_UB, battery)``. A battery shorter than the job does not
+    make the job shorter: the tanker cannot finish, so there is no bound (the waypoint loop
+    cuts the list with ``"battery"`` instead). A NaN battery covers nothing.
+    """
+    if t_ub_s is None or not (battery_s >= t_ub_s):  # (NaN compares False)
         return None
-    return max(0.0, min(t_ub_s, battery_s))
+    return t_ub_s
 
 
 def guarantee_probability(alpha: float, n: int) -> float:
-    """``(1 - alpha)^n``: all n independent speed-quantile events hold (Eq. 22, corrected)."""
-    return (1.0 - alpha) ** n
+    """``(1 - alpha)^n``: all n independent speed-quantile events hold (Eq. 22, corrected).
+
+    ``ValueError`` for ``alpha`` outside (0, 1) (or NaN) and for ``n`` not an integer >= 1.
+    """
+    if not (isinstance(alpha, (int, float, np.number)) and 0.0 < alpha < 1.0):
+        raise ValueError(f"alpha = {alpha!r} must lie in (0, 1)")
+    if isinstance(n, (bool, np.bool_)) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"n = {n!r} must be an integer >= 1 (the number of points)")
+    return (1.0 - float(alpha)) ** int(n)
 
 
 def service_time_bound(start_m, centres_m, zetas_m_s, speed_m_s: float, *, case: int = 2, overheads_m=None,
@@ -193,16 +217,27 @@ def service_time_bound(start_m, centres_m, zetas_m_s, speed_m_s: float, *, case:
 
     ``start_m`` (2,), ``centres_m`` (n,2) current mean positions, ``zetas_m_s`` (n,) speed
     quantiles, ``overheads_m`` (n,) turning overheads (default 0: straight legs). Case 1
-    ignores ``zetas``. Clamped to ``battery_s``. ``None`` when no finite bound exists.
+    ignores ``zetas``. ``None`` when no finite bound exists, and when ``battery_s`` does not
+    cover the bound (``clamp_to_battery``). ``ValueError`` naming the argument for a ``case``
+    other than 1, 2, 3 and for shapes or lengths that do not match.
     """
-    pts = np.asarray(centres_m, dtype=float).reshape(-1, 2)
-    n = len(pts)
+    if isinstance(case, bool) or case not in (1, 2, 3):
+        raise ValueError(f"case = {case!r} must be 1, 2 or 3")
+    start = np.asarray(start_m, dtype=float)
+    if start.shape != (2,):
+        raise ValueError(f"start_m must be one (e, n) pair, got shape {start.shape}")
+    pts = np.asarray(centres_m, dtype=float)
+    if pts.size == 0:
+        pts = pts.reshape(0, 2)
+    if pts.ndim != 2 or pts.shape[1] != 2:
+        raise ValueError(f"centres_m must be (n, 2) points, got shape {pts.shape}")
+    zetas = np.asarray(zetas_m_s, dtype=float).reshape(-1)
+    over = np.zeros(len(pts)) if overheads_m is None else np.asarray(overheads_m, dtype=float).reshape(-1)
+    n = _same_length(centres_m=pts, zetas_m_s=zetas, overheads_m=over)
     if n == 0:
         return 0.0
-    prev = np.vstack([np.asarray(start_m, dtype=float).reshape(1, 2), pts[:-1]])
+    prev = np.vstack([start.reshape(1, 2), pts[:-1]])
     chords = np.hypot(*(pts - prev).T)
-    over = np.zeros(n) if overheads_m is None else np.asarray(overheads_m, dtype=float)
-    zetas = np.asarray(zetas_m_s, dtype=float).reshape(n)
     if case == 1:
         b = case1_bounds(chords + over, speed_m_s)
         t = None if b is None else float(b[-1])

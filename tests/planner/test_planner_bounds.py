@@ -111,7 +111,12 @@ def test_case2_chain_and_case3_wrappers():
 
 
 def test_battery_clamp_guarantee_and_service_time_bound():
-    assert bounds.clamp_to_battery(100.0, 60.0) == 60.0
+    # A battery that cannot cover the job gives "no bound", not the battery time (issue 13).
+    assert bounds.clamp_to_battery(100.0, 60.0) is None
+    assert bounds.clamp_to_battery(100.0, 0.0) is None
+    assert bounds.clamp_to_battery(100.0, math.nan) is None
+    assert bounds.clamp_to_battery(60.0, 100.0) == 60.0
+    assert bounds.clamp_to_battery(60.0, 60.0) == 60.0
     assert bounds.clamp_to_battery(None, 60.0) is None
     assert bounds.guarantee_probability(0.05, 3) == pytest.approx(0.95**3)
     pts = [(100.0, 0.0), (100.0, 100.0)]
@@ -119,5 +124,51 @@ def test_battery_clamp_guarantee_and_service_time_bound():
     t2 = bounds.service_time_bound((0, 0), pts, [0.5, 0.5], 10.0, case=2)
     t3 = bounds.service_time_bound((0, 0), pts, [0.5, 0.5], 10.0, case=3, fov_width_m=30.0)
     assert 20.0 < t2 < t3
-    assert bounds.service_time_bound((0, 0), pts, [0.5, 0.5], 10.0, battery_s=15.0) == 15.0
+    assert bounds.service_time_bound((0, 0), pts, [0.5, 0.5], 10.0, battery_s=15.0) is None
+    assert bounds.service_time_bound((0, 0), pts, [0.5, 0.5], 10.0, battery_s=t2) == t2
     assert bounds.service_time_bound((0, 0), [], [], 10.0) == 0.0
+
+
+@pytest.mark.parametrize("alpha", [0.0, 1.0, 1.5, -0.1, math.nan, math.inf, "0.05", None])
+def test_guarantee_rejects_an_alpha_outside_the_open_unit_interval(alpha):
+    with pytest.raises(ValueError, match="alpha"):
+        bounds.guarantee_probability(alpha, 2)
+
+
+@pytest.mark.parametrize("n", [0, -2, 2.5, math.nan, True, None])
+def test_guarantee_rejects_n_below_one_or_not_an_integer(n):
+    with pytest.raises(ValueError, match="n = "):
+        bounds.guarantee_probability(0.05, n)
+
+
+def test_guarantee_is_the_frequency_of_n_independent_events():
+    rng = np.random.default_rng(4)
+    for alpha, n in [(0.05, 1), (0.3, 3), (0.5, np.int64(4))]:
+        hits = np.mean(np.all(rng.random((200_000, int(n))) >= alpha, axis=1))
+        assert bounds.guarantee_probability(alpha, n) == pytest.approx(hits, abs=0.005)
+
+
+@pytest.mark.parametrize("case", [0, 4, -1, 2.5, "2", None, True])
+def test_service_time_bound_rejects_an_unknown_case(case):
+    with pytest.raises(ValueError, match="case"):
+        bounds.service_time_bound((0, 0), [(100.0, 0.0)], [0.1], 10.0, case=case)
+
+
+@pytest.mark.parametrize("kwargs,name", [
+    (dict(centres_m=[(100.0, 0.0), (0.0, 100.0)], zetas_m_s=[0.1]), "zetas_m_s"),
+    (dict(centres_m=[(100.0, 0.0)], zetas_m_s=[0.1, 0.2]), "zetas_m_s"),
+    (dict(centres_m=[(100.0, 0.0)], zetas_m_s=[0.1], overheads_m=[0.0, 1.0]), "overheads_m"),
+    (dict(centres_m=[(100.0, 0.0, 5.0)], zetas_m_s=[0.1]), "centres_m"),
+    (dict(centres_m=[(100.0, 0.0)], zetas_m_s=[0.1], start_m=(0.0, 0.0, 0.0)), "start_m"),
+])
+def test_service_time_bound_names_the_argument_of_mismatched_lengths(kwargs, name):
+    kw = dict(start_m=(0.0, 0.0), speed_m_s=10.0) | kwargs
+    with pytest.raises(ValueError, match=name):
+        bounds.service_time_bound(**kw)
+
+
+def test_chained_bounds_name_mismatched_lengths():
+    with pytest.raises(ValueError, match="overheads_m has 1"):
+        bounds.case2_bounds([10.0, 20.0], [0.0], [0.1, 0.1], 10.0)
+    with pytest.raises(ValueError, match="velocities_m_s has 1"):
+        bounds.expected_arrivals((0, 0), np.zeros((2, 2)), np.zeros((1, 2)), [0.0, 0.0], 10.0)
