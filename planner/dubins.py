@@ -31,7 +31,7 @@ _ARC_EPS = 1e-9
 
 def _arc(x: float) -> float:
     """An end arc in [0, 2 pi), clamped at 0 (see ``_ARC_EPS``)."""
-    a = _mod(x)
+    a = x - TWO_PI * math.floor(x / TWO_PI)  # _mod inlined: this runs ~10^5 times per plan
     return 0.0 if a >= TWO_PI - _ARC_EPS else a
 
 

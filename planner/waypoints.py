@@ -12,6 +12,13 @@ fire's zone (or the zone nearest the tanker), and grows the list by nearest inse
 
 it stops with ``"exhausted"`` when every zone is in. The first failing candidate is dropped
 and the list is cut there (the paper: "until the first time the TEB check fails").
+
+Plans fly their own bounds: the headings, Dubins legs, overheads and bounds of a list are
+computed on the aim points the tanker is sent to, not on the fires' current positions. An aim
+is where the zone's mean will be when the tanker, flying the legs fitted to the aims, gets
+there; ``_Problem.settle`` finds these aims by fixed-point iteration. Flying the returned
+points and headings exactly therefore reaches every point by its ``arrival_bound_s``
+(tests/planner/test_planner_flown.py flies thousands of random plans).
 """
 
 from __future__ import annotations
@@ -38,6 +45,11 @@ _TWO_PI = 2.0 * math.pi
 _STEP = math.radians(10.0)
 _GRID = tuple(k * _STEP for k in range(36))
 _PHI = (math.sqrt(5.0) - 1.0) / 2.0
+#: Aim points are settled when each zone's mean is within this of its aim at the flown arrival
+#: (a drop footprint is tens of metres); at most this many fits per candidate list.
+_AIM_TOL_M = 0.05
+_FREE_FITS = 6
+_FROZEN_FITS = 10
 
 
 class _Problem:
@@ -69,6 +81,9 @@ class _Problem:
         counts = np.bincount(label, minlength=len(self.zones))
         self.vel = np.stack([np.bincount(label, vel[:, a], len(self.zones)) for a in (0, 1)], axis=1) / counts[:, None]
         self._zeta: dict[int, float] = {}
+        self._times: dict[int, float] = {}  # each zone's last aim time (warm start)
+        self._memo: dict = {}
+        self.settle_miss_m = 0.0
         self.skipped: tuple[int, ...] = ()
 
     def zeta(self, z: int) -> float:
@@ -80,23 +95,99 @@ class _Problem:
             self._zeta[z] = max(float(self.targets[i].speed_quantile(a)) for i in members)
         return self._zeta[z]
 
-    def geometry(self, route):
-        """Headings, flown leg lengths (Dubins, plus the run-in), chords, overheads of a route."""
+    def geometry(self, pts, frozen=None, hint=None):
+        """Flown leg lengths (Dubins, plus the run-in), turning overheads (flown length minus
+        the straight chord) and headings of the legs through ``pts`` (k, 2), in order, from
+        the tanker's pose: the legs the tanker flies when it is sent to exactly these points.
+
+        Also returns the discrete choices made (per interior point the index of its heading
+        candidate; for the last point its searched heading, or ``None`` for the closed form);
+        ``frozen`` replays such choices on new points, ``hint`` is a last heading to refine
+        (see ``settle``)."""
         tk = self.tanker
         pose = (float(tk.position_m[0]), float(tk.position_m[1]), float(tk.heading_rad))
-        cs = self.centres[route]
-        k = len(route)
-        lengths, chords, headings = np.empty(k), np.empty(k), np.empty(k)
+        k = len(pts)
+        lengths, over, headings = np.empty(k), np.empty(k), np.empty(k)
+        choices = []
         for i in range(k):
-            x, y = float(cs[i, 0]), float(cs[i, 1])
-            chords[i] = math.hypot(x - pose[0], y - pose[1])
-            if i + 1 < k:
-                lengths[i], h = self._interior(pose, x, y, float(cs[i + 1, 0]), float(cs[i + 1, 1]))
-            else:
-                lengths[i], h = self._free(pose, x, y)
+            x, y = float(pts[i, 0]), float(pts[i, 1])
+            fix = None if frozen is None else frozen[i]
+            nxt = (float(pts[i + 1, 0]), float(pts[i + 1, 1])) if i + 1 < k else None
+            key = (pose, x, y, nxt, fix, None if nxt else hint)  # legs repeat across fits: memoise
+            leg = self._memo.get(key)
+            if leg is None:
+                if nxt is not None:
+                    j, h = self._interior(pose, x, y, *nxt, fix)
+                else:
+                    j, h = self._free(pose, x, y, fix, hint)
+                leg = self._memo[key] = (j, h, self._leg(pose, x, y, h))  # what flying (x, y, h) costs
+            j, h, lengths[i] = leg
+            choices.append(j)
+            over[i] = max(lengths[i] - math.hypot(x - pose[0], y - pose[1]), 0.0)
             headings[i] = h
             pose = (x, y, h)
-        return lengths, chords, np.maximum(lengths - chords, 0.0), headings
+        return lengths, over, headings, choices
+
+    def settle(self, route):
+        """Aim points the tanker can fly to on time: ``aim_k = centre_k + u_k e_k`` where ``e_k``
+        is the arrival at ``aim_k`` of a tanker flying the legs fitted to the aims themselves.
+
+        Fixed-point iteration: aim at the times ``e``, fit headings and Dubins legs on those
+        aims, fly them (``delay + cumulative length / v``) and take the flown times as the next
+        ``e``, until every zone's mean is within ``_AIM_TOL_M`` of its aim when the tanker gets
+        there. The map contracts by about fire speed / tanker speed per step. Later fits refine
+        the last point's searched heading around the previous fit's instead of searching again
+        (cheaper, and the choice sticks). Still, a discrete heading choice can flip between two
+        fits, and a Dubins length can jump (a goal a few metres off the line needs a loop); so
+        after ``_FREE_FITS`` fits the choices of each fit seen are frozen in turn (the rules
+        still follow the new points: a chord heading stays on its chord) and iterated up to
+        ``_FROZEN_FITS`` more times. Zones seen in an earlier candidate start from their last
+        aim time (so an unchanged prefix of the list keeps its aims and its memoised legs).
+
+        The fit with the smallest aim miss is returned. Whether or not it settled, its legs,
+        headings and flown times belong to its aims (that fit was made on them), so bounds
+        built on them hold for the points the tanker is sent to; the miss left, per point
+        ``|u_k| |flown_k - e_k|``, is an aiming error that ``evaluate`` adds to the TEB.
+        Returns ``(aims, e, flown, lengths, overheads, headings, miss_m)``.
+        """
+        c, u = self.centres[route], self.vel[route]
+        speed = np.hypot(u[:, 0], u[:, 1])
+        best = None
+        seen = []
+
+        def fit(e, frozen, hint=None):
+            nonlocal best
+            aims = c + u * e[:, None]
+            lengths, over, headings, choices = self.geometry(aims, frozen, hint)
+            flown = self.delay_s + np.cumsum(lengths) / self.v
+            miss = speed * np.abs(flown - e)
+            worst = float(miss.max())
+            if best is None or worst < best[0]:
+                best = (worst, aims, e, flown, lengths, over, headings, miss)
+            return worst <= _AIM_TOL_M, flown, choices
+
+        e = np.array([self._times.get(z, self.delay_s) for z in route])
+        hint = None
+        for _ in range(_FREE_FITS):
+            done, e, choices = fit(e, None, hint)
+            if done:
+                break
+            hint = choices[-1]  # a searched last heading: later fits refine it locally
+            if choices not in seen:
+                seen.append(choices)
+        else:
+            start = best[3]
+            for frozen in seen:
+                e = start
+                for _ in range(_FROZEN_FITS):
+                    done, e, _ = fit(e, frozen)
+                    if done:
+                        break
+                if done:
+                    break
+        self._times.update(zip(route, best[2]))
+        self.settle_miss_m = best[0]
+        return best[1:]
 
     def _leg(self, pose, x: float, y: float, h: float) -> float:
         """Flown length of a leg that passes over ``(x, y)`` with heading ``h``: with a run-in,
@@ -106,24 +197,31 @@ class _Problem:
             return dubins_length(pose, (x, y, h), self.radius)
         return dubins_length(pose, (x - run * math.sin(h), y - run * math.cos(h), h), self.radius) + run
 
-    def _free(self, pose, x: float, y: float) -> tuple[float, float]:
-        """Shortest leg to ``(x, y)`` with a free heading over it. Without a run-in: the closed
-        form (turn-straight or turn-turn). With one: that same path when its straight is at
-        least the run-in long (then it is optimal, being optimal without the constraint);
-        otherwise the best of a 10-degree grid, refined by golden section around it."""
+    def _free(self, pose, x: float, y: float, fix=None, hint=None) -> tuple[float | None, float]:
+        """``(choice, heading)`` of the shortest leg to ``(x, y)`` with a free heading over it.
+        Without a run-in: the closed form (turn-straight or turn-turn). With one: that same path
+        when its straight is at least the run-in long (then it is optimal, being optimal
+        without the constraint); otherwise the best of a 10-degree grid, refined by golden
+        section around it (choice = that heading; ``fix`` = a heading to keep; ``hint`` = a
+        heading found for a nearby point: refine around it alone, a quarter of the cost)."""
+        if fix is not None:
+            return fix, fix
         length, h = dubins_to_point(pose, (x, y), self.radius)
         if self.run_in <= 0.0:
-            return length, h
+            return None, h
         leg = self._leg(pose, x, y, h)
         if leg <= length + 1e-6 * max(1.0, length):
-            return leg, h
+            return None, h
+        if hint is not None:
+            g = min((leg, h), self._refine(pose, x, y, hint))[1]
+            return g, g
         grid = [self._leg(pose, x, y, g) for g in _GRID]
         best = (leg, h)
         n = len(grid)
         minima = [k for k in range(n) if grid[k] <= grid[k - 1] and grid[k] <= grid[(k + 1) % n]]
         for k in sorted(minima, key=grid.__getitem__)[:2]:  # the length is multimodal in the heading
             best = min(best, self._refine(pose, x, y, _GRID[k]))
-        return best
+        return best[1], best[1]
 
     def _refine(self, pose, x: float, y: float, g0: float) -> tuple[float, float]:
         """Golden-section search for the best heading within one grid step of ``g0``."""
@@ -137,31 +235,45 @@ class _Problem:
         cands = [g0 % _TWO_PI, (0.5 * (lo + hi)) % _TWO_PI]
         return min((self._leg(pose, x, y, g), g) for g in cands)
 
-    def _interior(self, pose, x: float, y: float, nx: float, ny: float) -> tuple[float, float]:
-        """Heading over an interior point: the best of the bisector (previous -> next), the
-        incoming chord and the outgoing chord, judged by this leg plus a free-heading next leg
-        (37 % shorter T_UB per point than the bisector alone on the paper's fires)."""
-        best = (math.inf, 0.0, 0.0)
-        for h in (_compass(nx - pose[0], ny - pose[1]), _compass(x - pose[0], y - pose[1]), _compass(nx - x, ny - y)):
+    def _interior(self, pose, x: float, y: float, nx: float, ny: float, fix=None) -> tuple[int, float]:
+        """``(candidate index, heading)`` over an interior point: the best of the bisector
+        (previous -> next), the incoming chord and the outgoing chord, judged by this leg plus
+        a free-heading next leg (37 % shorter T_UB per point than the bisector alone on the
+        paper's fires); ``fix`` = the candidate to take."""
+        cands = (_compass(nx - pose[0], ny - pose[1]), _compass(x - pose[0], y - pose[1]), _compass(nx - x, ny - y))
+        if fix is not None:
+            return fix, cands[fix]
+        best = (math.inf, 0, 0.0)
+        for j, h in enumerate(cands):
             leg = self._leg(pose, x, y, h)
             # the next leg judged by its free-heading closed form (with a run-in, a lower bound
             # of it: the grid search for every candidate cost 10x the planning time)
             total = leg + dubins_to_point((x, y, h), (nx, ny), self.radius)[0]
             if total < best[0]:
-                best = (total, leg, h)
+                best = (total, j, h)
         return best[1], best[2]
 
     def evaluate(self, route):
-        """``(reason or None, plan pieces)`` for a candidate route."""
+        """``(reason or None, plan pieces)`` for a candidate route.
+
+        Every per-point bound is the largest of: the time the tanker flying the returned aims
+        and headings exactly gets there (Case 1's bound itself); the time the aim was set for
+        (later only for an aim that did not settle); and, in Cases 2-3, the chained intercept
+        bound with the speed quantiles (chords between the zones' current means, each leg's
+        overhead from the flown legs), which holds with probability >= (1-alpha)^n for the
+        tanker intercepting the true fires (module ``bounds``).
+        """
         cfg, n = self.cfg, len(route)
-        lengths, chords, over, headings = self.geometry(route)
-        zetas = np.array([self.zeta(z) for z in route])
-        if cfg.case == 1:
-            arr = bounds.case1_bounds(lengths, self.v, self.delay_s)
-        else:
-            arr = bounds.case2_bounds(chords, over, zetas, self.v, self.delay_s)
-        if arr is None:
-            return "no_bound", None
+        aims, exp, flown, lengths, over, headings, miss = self.settle(route)
+        # an aim that did not settle may be met early (flown < e): the bound covers e as well
+        arr = np.maximum.accumulate(np.maximum(flown, exp))
+        if cfg.case != 1:
+            zetas = np.array([self.zeta(z) for z in route])
+            cs = np.vstack([self.tanker.position_m.reshape(1, 2), self.centres[route]])
+            chain = bounds.case2_bounds(np.hypot(*np.diff(cs, axis=0).T), over, zetas, self.v, self.delay_s)
+            if chain is None:
+                return "no_bound", None
+            arr = np.maximum(chain, arr)
         if cfg.case == 3:
             zmax = float(zetas.max())
             c3 = [bounds.case3_bound(float(b), n, zmax, self.v, cfg.fov_width_m) for b in arr]
@@ -173,33 +285,33 @@ class _Problem:
                 t_max = bounds.escape_time(float(cum[c]), n, zmax, cfg.scout_speed_m_s, cfg.fov_width_m)
                 if t_max is None or arr[c] > t_max:
                     return "escape", None
+        # an aim the mean fire misses by b (unsettled aims) spends (b / r)^2 of the TEB budget:
+        # E|q - aim|^2 = trace P + b^2 in the position form
         tebs = [zone_teb([self.targets[i] for i in self.zones[z].members], float(arr[j]), cfg)
-                for j, z in enumerate(route)]
+                + (float(miss[j]) / cfg.teb_radius_m) ** 2 for j, z in enumerate(route)]
         if max(tebs) > 1.0:
             return "teb", None
         need = float(arr[-1]) - self.delay_s
         home = self.tanker.home_m
         if cfg.reserve_return and home is not None:
-            last = (float(self.centres[route[-1], 0]), float(self.centres[route[-1], 1]), float(headings[-1]))
+            last = (float(aims[-1, 0]), float(aims[-1, 1]), float(headings[-1]))
             need += dubins_to_point(last, (float(home[0]), float(home[1])), self.radius)[0] / self.v
-        if need > self.tanker.battery_time_left_s:
+        if bounds.clamp_to_battery(need, self.tanker.battery_time_left_s) is None:
             return "battery", None
-        exp = bounds.expected_arrivals(self.tanker.position_m, self.centres[route], self.vel[route], over,
-                                       self.v, self.delay_s)
-        if exp is None:
-            exp = arr
-        return None, (arr, np.minimum(exp, arr), tebs, headings, float(lengths.sum()))
+        return None, (arr, exp, tebs, headings, float(lengths.sum()), aims)
 
 
 def _plan(prob: _Problem, route, pieces, reason) -> WaypointPlan:
     tk, cfg = prob.tanker, prob.cfg
     if not route:
-        return WaypointPlan((), None if reason == "no_bound" else 0.0, 1.0, reason, (), 0.0, tk.id, prob.skipped)
-    arr, exp, tebs, headings, length = pieces
+        # no list: no bound when the tanker cannot reach the first point or not on its battery
+        t_ub = None if reason in ("no_bound", "battery") else 0.0
+        return WaypointPlan((), t_ub, 1.0, reason, (), 0.0, tk.id, prob.skipped)
+    arr, exp, tebs, headings, length, aims = pieces
     pts = []
     order: list[int] = []
     for j, z in enumerate(route):
-        aim = prob.centres[z] + prob.vel[z] * exp[j]
+        aim = aims[j]
         ids = tuple(int(prob.targets[i].id) for i in prob.zones[z].members)
         order.extend(ids)
         pts.append(DropPoint(float(aim[0]), float(aim[1]), ids, float(arr[j]), float(tebs[j]),

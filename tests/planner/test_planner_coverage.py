@@ -1,10 +1,12 @@
 """Monte Carlo: T_UB covers the true service time with frequency >= (1 - alpha)^n, per case.
 
 The fires' true velocities are drawn from the tracks' posteriors; the tanker flies the planned
-route at its planning speed: on each leg it spends the leg's turning overhead (Dubins length
-minus chord on the planned geometry), then flies straight to intercept the zone's true
-centroid (solved here by bisection, not by the planner's closed form). In Case 3 it then
-covers the grown fire (Eq. 42 with the true velocity components) while following it.
+route at its planning speed: on each leg it spends the leg's turning overhead (the Dubins
+length between the plan's consecutive returned poses, plus the run-in, minus their straight
+distance: what flying the returned plan costs beyond the chord), then flies straight to
+intercept the zone's true centroid (solved here by bisection, not by the planner's closed
+form). In Case 3 it then covers the grown fire (Eq. 42 with the true velocity components)
+while following it. Coverage is checked per plan, on constructed lists and on many random ones.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import numpy as np
 import pytest
 
 from planner import LinearGaussianTarget, PlannerConfig, TankerState, build_waypoint_list
-from planner.dubins import dubins_length, dubins_shortest, dubins_to_point, sample_path
+from planner.dubins import dubins_length, dubins_shortest, sample_path
 
 SAMPLES = 4000
 
@@ -37,40 +39,40 @@ def _tanker(speed, radius):
 
 
 def _legs(plan, targets, tk, radius, run_in_m=0.0):
-    """Per-point (zone member indices, centre now, turning overhead) on the planned geometry.
+    """Per point (zone member indices, zone centre now, turning overhead of the flown leg).
 
-    With a run-in, every leg (the last one too) is flown as a Dubins path to the run-in's start
-    with the planned heading, then the run-in straight to the centre."""
+    The overhead is that of the plan as returned: the Dubins path from the previous returned
+    pose (the tanker's, first) to this point's (to the run-in's start with the point's heading,
+    then the run-in), minus the straight distance between the two points."""
+    from planner.zones import min_enclosing_circle
+
     by_id = {t.id: i for i, t in enumerate(targets)}
     pose = (*tk.position_m, tk.heading_rad)
     out = []
-    for k, p in enumerate(plan.points):
+    for p in plan.points:
         idx = [by_id[i] for i in p.track_ids]
-        from planner.zones import min_enclosing_circle
         c = min_enclosing_circle(np.array([targets[i].position_m for i in idx]))[0]
         u = np.array([math.sin(p.heading_rad), math.cos(p.heading_rad)])
-        if run_in_m > 0:
-            start = c - run_in_m * u
-            length = dubins_length(pose, (start[0], start[1], p.heading_rad), radius) + run_in_m
-        elif k + 1 < plan.n_points:
-            length = dubins_length(pose, (c[0], c[1], p.heading_rad), radius)
-        else:
-            length = dubins_to_point(pose, c, radius)[0]
-        out.append((idx, c, length - math.hypot(c[0] - pose[0], c[1] - pose[1])))
-        pose = (c[0], c[1], p.heading_rad)
+        aim = np.array([p.e_m, p.n_m])
+        start = aim - run_in_m * u
+        length = dubins_length(pose, (start[0], start[1], p.heading_rad), radius) + run_in_m
+        out.append((idx, c, length - math.hypot(aim[0] - pose[0], aim[1] - pose[1])))
+        pose = (p.e_m, p.n_m, p.heading_rad)
     return out
 
 
-def _true_times(plan, targets, tk, speed, radius, rng, spread_w=None, run_in_m=0.0):
-    """Vectorised true service time to the last point for SAMPLES velocity draws."""
-    vs = np.stack([rng.multivariate_normal(t.velocity_m_s, t.velocity_cov, SAMPLES) for t in targets], axis=1)
-    pos = np.tile(tk.position_m, (SAMPLES, 1))
-    t = np.zeros(SAMPLES)
+def _true_times(plan, targets, tk, speed, radius, rng, spread_w=None, run_in_m=0.0, per_point=False,
+                samples=SAMPLES):
+    """Vectorised true service time to the last point (or to every point) for velocity draws."""
+    vs = np.stack([rng.multivariate_normal(t.velocity_m_s, t.velocity_cov, samples) for t in targets], axis=1)
+    pos = np.tile(tk.position_m, (samples, 1))
+    t = np.full(samples, float(tk.available_at_s))
+    every = []
     for idx, c, over in _legs(plan, targets, tk, radius, run_in_m):
         u = vs[:, idx].mean(axis=1)  # the zone centroid moves with its members' mean velocity
         t = t + max(over, 0.0) / speed
-        lo = np.zeros(SAMPLES)
-        hi = np.full(SAMPLES, 1e6)
+        lo = np.zeros(samples)
+        hi = np.full(samples, 1e6)
         for _ in range(80):  # g(tau) = v tau - |q(t + tau) - p| is increasing (|u| < v)
             mid = 0.5 * (lo + hi)
             q = c + u * (t + mid)[:, None]
@@ -81,7 +83,8 @@ def _true_times(plan, targets, tk, speed, radius, rng, spread_w=None, run_in_m=0
         if spread_w is not None:  # cover the grown fire: ceil(2|ux| T / W) passes of 2|uy| T
             t = t + np.ceil(2 * np.abs(u[:, 0]) * t / spread_w) * 2 * np.abs(u[:, 1]) * t / speed
         pos = c + u * t[:, None]
-    return t
+        every.append(t)
+    return np.stack(every, axis=1) if per_point else t
 
 
 @pytest.mark.parametrize("case,alpha", [(2, 0.05), (2, 0.3), (3, 0.05), (3, 0.3)])
@@ -170,3 +173,44 @@ def test_position_teb_bounds_the_miss_probability():
         miss = np.mean(np.hypot(*(q - (p.e_m, p.n_m)).T) > cfg.teb_radius_m)
         assert miss <= p.teb + 0.01
         assert 0.0 < p.teb <= 1.0
+
+
+def _per_plan_coverage(seed, n_plans, samples):
+    """Random plans (the paper's tanker and slower ones, run-in 0 and > 0, Cases 2 and 3,
+    velocity posteriors a quarter of the fires' speed wide): for every plan, the fraction of
+    velocity draws in which every point's true service time is within its arrival bound."""
+    from test_planner_flown import RATIOS, random_problem
+
+    rng = np.random.default_rng(seed)
+    rows = []
+    for k in range(n_plans):
+        kind, run_in, case = ("paper", "slow")[k % 2], k % 4 >= 2, 2 + (k // 4) % 2
+        targets, tk, cfg = random_problem(rng, kind, run_in, case=case, vel_std_frac=0.25, ratios=RATIOS[:5])
+        plan = build_waypoint_list(targets, tk, config=cfg)
+        if not plan.points:
+            continue
+        v = tk.speed_m_s(cfg.speed_source)
+        true = _true_times(plan, targets, tk, v, tk.turn_radius_m(v), rng, run_in_m=cfg.run_in_m, per_point=True,
+                           spread_w=cfg.fov_width_m if case == 3 else None, samples=samples)
+        bound = np.array([p.arrival_bound_s for p in plan.points])
+        expected = np.array([p.expected_arrival_s for p in plan.points])
+        rows.append((np.mean(np.all(true <= bound, axis=1)), plan.guarantee, plan.n_points,
+                     np.mean(true[:, -1] <= expected[-1])))
+    return np.array(rows)
+
+
+def _check_per_plan(rows, n_plans):
+    cover, guarantee, n, mean_cover = rows.T
+    assert len(rows) >= 0.5 * n_plans and np.mean(n >= 2) >= 0.5  # (Case 3 cuts some lists to none)
+    assert np.all(cover >= guarantee)  # every plan, not only pooled
+    # teeth: the same draws overrun the mean-velocity (expected) arrival often
+    assert np.mean(mean_cover) < 0.9
+
+
+def test_coverage_per_plan_on_random_plans():
+    _check_per_plan(_per_plan_coverage(21, 80, 1000), 80)
+
+
+@pytest.mark.slow
+def test_coverage_per_plan_on_many_random_plans():
+    _check_per_plan(_per_plan_coverage(2100, 800, 4000), 800)

@@ -72,6 +72,16 @@ def test_battery_cut_with_and_without_the_way_home():
     assert none.n_points == 0 and none.cut_reason == "battery"
 
 
+@pytest.mark.parametrize("battery", [0.0, 1.0, -5.0, math.nan])
+def test_a_battery_that_cannot_cover_the_first_point_gives_no_bound(battery):
+    """Not T_UB = 0 or the battery time (a "bound" that is certainly broken): no bound, and why."""
+    plan = build_waypoint_list(ROW[:3], tanker(battery=battery), config=CFG)
+    assert plan.n_points == 0 and plan.cut_reason == "battery" and plan.t_ub_s is None
+    json.dumps(plan.to_dict(), allow_nan=False)
+    alloc = allocate(ROW[:3], [tanker(battery=battery)], CFG)
+    assert alloc.tanker_id is None and alloc.tried == ((1, "battery"),)
+
+
 def test_escape_cut_case3():
     fast = [tgt(i, 300.0 * (i + 1), 1000.0, v=(0.2, 0.0)) for i in range(3)]
     cfg = PlannerConfig(case=3, teb_radius_m=50.0, scout_speed_m_s=0.5, fov_width_m=1e6, alpha=0.05)
