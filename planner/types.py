@@ -270,7 +270,14 @@ class PlannerConfig:
 
 @dataclass(frozen=True)
 class DropPoint:
-    """One waypoint: where to drop, whom it serves, and by when the tanker is there (bound)."""
+    """One waypoint: where to drop, whom it serves, and by when the tanker is there (bound).
+
+    ``(e_m, n_m)`` is where the zone's mean will be at ``expected_arrival_s``, the time a
+    tanker flying the returned points and ``heading_rad``s exactly gets there (to within 5 cm
+    of fire motion when the aim settled; any miss is in ``teb``). ``arrival_bound_s`` bounds
+    that flight always, and the true service with probability ``(1-alpha)^n`` (the plan's
+    ``guarantee``).
+    """
 
     e_m: float
     n_m: float

@@ -26,10 +26,10 @@ RATIOS = (0.001, 0.01, 0.07, 0.15, 0.3, 0.45)  # fire speed / tanker speed
 
 
 def random_problem(rng, kind: str, run_in: bool, case: int | None = None, vel_std_frac: float = 0.05,
-                   ratios=RATIOS):
+                   ratios=RATIOS, spread=(0.3, 1.0)):
     """Fires on a 1 km map, a tanker (the paper's, or a slower one), a config; all random.
-    Each fire's velocity posterior has a standard deviation of ``vel_std_frac`` times the
-    fires' speed scale (``ratio * v``)."""
+    Fire speeds are ``ratio * v`` times a factor drawn from ``spread``; each fire's velocity
+    posterior has a standard deviation of ``vel_std_frac * ratio * v``."""
     if kind == "paper":
         v, v_min, v_max, radius, run = PAPER["v"], PAPER["v_min"], PAPER["v_max"], PAPER["radius"], PAPER["run_in"]
     else:
@@ -38,7 +38,7 @@ def random_problem(rng, kind: str, run_in: bool, case: int | None = None, vel_st
     ratio = float(rng.choice(ratios))
     targets = []
     for i in range(int(rng.integers(1, 11))):
-        ang, speed = rng.uniform(0, 2 * math.pi), ratio * v * rng.uniform(0.3, 1.0)
+        ang, speed = rng.uniform(0, 2 * math.pi), ratio * v * rng.uniform(*spread)
         vel = (speed * math.sin(ang), speed * math.cos(ang))
         targets.append(LinearGaussianTarget(i, rng.uniform(0, 1000, 2), vel, np.eye(2),
                                             np.eye(2) * (vel_std_frac * ratio * v) ** 2, 0.01))
