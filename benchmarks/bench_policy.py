@@ -21,7 +21,7 @@ PAPER_PRED_S, PAPER_TRAIN_S = 0.187, 1.7816
 
 def _prediction(sc, n: int) -> tuple[list[float], list[float], list[float], int]:
     from policy.api import load_policy
-    from policy.core import FirefightCore
+    from policy.discrete_event import FirefightCore
     from policy.sartsa import featurize_for, featurize_reference
 
     pol = load_policy("sartsa", sc)
@@ -67,7 +67,7 @@ def _training(sc, n: int) -> float:
 
 def _factored_vs_dense(sc, reps: int) -> tuple[float, float, float, int]:
     from policy.api import load_policy
-    from policy.core import FirefightCore
+    from policy.discrete_event import FirefightCore
     from policy.qnet import dense_first_layer, dense_forward, dense_input_rows
     from policy.sartsa import featurize_for
 

@@ -35,7 +35,7 @@ from models.geo import LocalFrame
 from policy import PolicyError, load_policy
 
 from .actuator import LinkActuator
-from .core import CORE_TYPES, MissionCore
+from .discrete_event import CORE_TYPES, MissionCore
 from .link import FleetLink, LinkError
 from .planning import PlannerBridge
 from .recorder import Recorder

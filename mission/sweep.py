@@ -1,6 +1,6 @@
 """Explore legs: each scout's share of the scenario's sweep pattern, flown one straight run at a time.
 
-The pattern and its split among scouts are ``policy.sweep``'s (the same the learning environment
+The pattern and its split among scouts are ``policy.coverage``'s (the same the learning environment
 uses); this module only cuts a scout's chunk into legs a GUIDED goto can fly: from the scout's
 cursor, the longest straight run of cells (at most ``max_leg_cells``), and a transit leg first
 when the scout is away from its cursor (after an exploit). A scout that finishes its chunk starts
@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from policy.sweep import coverage_path, split_path
+from policy.coverage import coverage_path, split_path
 
 __all__ = ["SweepPlan"]
 

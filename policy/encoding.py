@@ -1,6 +1,6 @@
 """The shared observation/action encoding of the high level (paper Sec. IV-C, Fig. 2).
 
-Both the discrete-event environment (`policy.core`) and the ground station build the policy's
+Both the discrete-event environment (`policy.discrete_event`) and the ground station build the policy's
 input through this module from plain data (:class:`ObservationInput`), never from ground
 truth. Three parts:
 

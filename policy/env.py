@@ -1,4 +1,4 @@
-"""PettingZoo AEC adapter over :class:`policy.core.FirefightCore` (the MA-POSMDP).
+"""PettingZoo AEC adapter over :class:`policy.discrete_event.FirefightCore` (the MA-POSMDP).
 
 ``agent_selection`` is the scout whose "became idle" event fired; agents act asynchronously, so
 the same scout may be selected several times in a row. Observation of the selected agent:
@@ -17,7 +17,7 @@ import gymnasium
 import numpy as np
 from pettingzoo import AECEnv
 
-from .core import EnvConfig, FirefightCore
+from .discrete_event import EnvConfig, FirefightCore
 from .encoding import K_MAPS, encode_observation
 
 __all__ = ["FirefightAEC", "make_env"]

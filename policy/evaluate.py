@@ -26,7 +26,7 @@ import numpy as np
 from contracts.scenario import ScenarioError, load_scenario
 
 from .api import PolicyError, load_policy
-from .core import FirefightCore
+from .discrete_event import FirefightCore
 from .rollout import run_policy_episode
 from .sartsa import CREDITS, TrainConfig
 from .stats import compare_groups

@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from .core import EpisodeMetrics, FirefightCore
+from .discrete_event import EpisodeMetrics, FirefightCore
 from .sartsa import REWARD_SCALE, Features
 
 __all__ = ["run_policy_episode", "run_learning_episode"]

@@ -22,7 +22,7 @@ import torch
 from contracts.scenario import ScenarioError, load_scenario, scenario_to_dict
 
 from .api import PolicyError, SartsaPolicy, save_checkpoint
-from .core import EnvConfig, FirefightCore
+from .discrete_event import EnvConfig, FirefightCore
 from .encoding import MapSpec
 from .rollout import run_learning_episode, run_policy_episode
 from .sartsa import CREDITS, Learner, ReplayBuffer, TrainConfig

@@ -26,7 +26,7 @@ def _gs(*args, timeout=60):
 #: simulator module that got loaded anyway (a caught ImportError must not hide one).
 _NO_SIMULATOR = """
 import atexit, runpy, sys
-SIM = ("sitl", "models.world", "policy.env", "policy.core")
+SIM = ("sitl", "models.world", "policy.env", "policy.discrete_event")
 def _is_sim(name):
     return any(name == s or name.startswith(s + ".") for s in SIM)
 class NoSimulator:

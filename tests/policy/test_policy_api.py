@@ -10,7 +10,7 @@ from contracts.scenario import load_scenario
 from policy import PolicyError, load_policy
 from policy.api import DEFAULT_CHECKPOINT
 from policy.baselines import CoopGreedy, EpsilonGreedy, Myopic
-from policy.core import FirefightCore
+from policy.discrete_event import FirefightCore
 from policy.evaluate import add_stats, evaluate, run_sweep, write_report
 from policy.evaluate import main as evaluate_main
 from policy.stats import compare_groups, holm

@@ -10,7 +10,8 @@ detached worktree of that tag::
 
 After the removal they are reproduced bit for bit, also after issue 13 set the shipped process
 noise to zero (the environment's track spread reads ``estimator.q_pos_m2_s``): on these trials no
-decision changed (a third paper trial does change: sartsa's 3-trial mean moves 67.2459 -> 67.1935); the tolerance only allows for another
+decision changed (a third paper trial does change: sartsa's 3-trial mean moves 67.2459 -> 67.1935);
+the tolerance only allows for another
 machine's last-bit float differences (one changed decision moves them by far more).
 """
 

@@ -8,7 +8,7 @@ from pettingzoo.test import api_test
 
 from contracts.scenario import load_scenario
 from policy.baselines import CoopGreedy, EpsilonGreedy
-from policy.core import FirefightCore
+from policy.discrete_event import FirefightCore
 from policy.durations import TeamModel
 from policy.env import make_env
 

@@ -12,7 +12,7 @@ import torch
 
 from contracts.scenario import load_scenario
 from policy.baselines import EpsilonGreedy
-from policy.core import FirefightCore
+from policy.discrete_event import FirefightCore
 from policy.durations import TeamModel
 from policy.encoding import KnownFire, MapSpec, ObservationInput, TankerInfo
 from policy.qnet import NumpyQ, dense_forward, dense_input_rows

@@ -113,7 +113,7 @@ def test_factored_v2_q_all_equals_dense_forward_on_real_encodings():
 def test_shipped_demo_checkpoint_loads_and_acts():
     from contracts.scenario import load_scenario
     from policy import load_policy
-    from policy.core import FirefightCore
+    from policy.discrete_event import FirefightCore
 
     sc = load_scenario("demo")
     pol = load_policy("sartsa", sc)

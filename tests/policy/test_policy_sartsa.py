@@ -8,7 +8,7 @@ import torch
 
 from contracts.scenario import load_scenario
 from policy.api import load_policy
-from policy.core import FirefightCore
+from policy.discrete_event import FirefightCore
 from policy.rollout import run_learning_episode
 from policy.sartsa import REWARD_SCALE, Learner, ReplayBuffer, TrainConfig
 from policy.train import train

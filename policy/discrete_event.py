@@ -8,7 +8,7 @@ Time advances from event to event. An *event* is a perception agent (scout) beco
 policy is then asked for that scout's next action. Internal events (end of an observation, a
 retardant drop) are processed in time order in between. Actions:
 
-* explore: follow this scout's share of the sweep (`policy.sweep`) until its FOV shows at least
+* explore: follow this scout's share of the sweep (`policy.coverage`) until its FOV shows at least
   one unknown fire (the paper's "exploration adds at most one new target", generalised to all
   fires seen at that step) or ``explore_max_s`` elapses;
 * exploit fire j (re-exploiting allowed): fly to its predicted position, observe for
@@ -48,9 +48,9 @@ from models.reward import RewardLedger, discounted_sum, from_world_event
 from models.world import DropFootprint, FireWorld
 from planner.bounds import intercept_time
 
+from .coverage import coverage_path, split_path
 from .durations import TeamModel, _start, choose_tanker
 from .encoding import KnownFire, MapSpec, ObservationInput, TankerInfo
-from .sweep import coverage_path, split_path
 
 __all__ = ["EnvConfig", "FirefightCore", "EpisodeMetrics"]
 
@@ -152,7 +152,6 @@ class FirefightCore:
         self.found_t: dict[int, float] = {}
         self.reward_log: list[tuple[float, float]] = []
         self.reward_scout: list[int] = []  # per reward_log entry: the scout whose exploit made the drop
-        self.reward_finder: list[int] = []  # per reward_log entry: the scout that first found the spot (-1: none)
         self._drop_scout = -1
         self.n_decisions = 0
         self.n_drops = 0
@@ -226,8 +225,6 @@ class FirefightCore:
             if imp is not None:
                 self.reward_log.append((imp.t_s, imp.reward))
                 self.reward_scout.append(self._drop_scout)
-                tr = self.tracks.get(self._by_spot.get(ev.spot_id, -1))
-                self.reward_finder.append(tr.found_by if tr is not None else -1)
             if ev.kind == "out":
                 if ev.spot_id in self.initial_ids and ev.spot_id not in self.found_t:
                     self.found_t[ev.spot_id] = ev.t_s  # gone before anyone saw it: nothing left to find
