@@ -1,10 +1,13 @@
-"""The live actuator: the core's intents as MAVLink commands, one worker thread per vehicle.
+"""Where the mission loop's commands go: the live link (:class:`LinkActuator`) or a list (replays, tests).
+
+:class:`Actuator` is what the state machines call. The live one turns each intent into MAVLink
+commands, one worker thread per vehicle.
 
 Blocking exchanges (COMMAND_ACK retries, the mission upload) run on the vehicle's own worker so
 the mission loop never waits for a slow vehicle; commands to one vehicle stay in order.
 A GUIDED goto has no acknowledgement and is sent at once from the caller's thread (that send is
 the end of a decision's latency). Failures are counted and logged, never raised into the loop:
-the core notices a task that never starts and aborts it.
+the tanker machine notices a task that never starts and aborts it.
 """
 
 from __future__ import annotations
@@ -12,13 +15,14 @@ from __future__ import annotations
 import logging
 import queue
 import threading
+from typing import Protocol
 
 from contracts.dialect import mavlink
-from contracts.vehicle import CopterMode, PlaneMode
+from contracts.vehicle import CopterMode, MissionItem, PlaneMode
 
 from .link import FleetLink, LinkError
 
-__all__ = ["LinkActuator", "RecordingActuator"]
+__all__ = ["Actuator", "LinkActuator", "RecordingActuator"]
 
 log = logging.getLogger(__name__)
 
@@ -35,6 +39,16 @@ _STREAMS_HZ = (
     (mavlink.MAVLINK_MSG_ID_VFR_HUD, 1.0),
     (mavlink.MAVLINK_MSG_ID_GPS_RAW_INT, 1.0),
 )
+
+
+class Actuator(Protocol):
+    """The intents of the scout and tanker machines (positions in the scenario's ENU frame)."""
+
+    def start_scout(self, sysid: int, alt_m: float) -> None: ...
+    def start_tanker(self, sysid: int, alt_m: float) -> None: ...
+    def stage(self, sysid: int, e_m: float, n_m: float, alt_m: float) -> None: ...
+    def goto(self, sysid: int, e_m: float, n_m: float, alt_m: float) -> None: ...
+    def fly_mission(self, sysid: int, items: list[MissionItem]) -> None: ...
 
 
 class LinkActuator:
@@ -66,7 +80,7 @@ class LinkActuator:
                 self.errors.append(str(exc))
                 log.warning("%s", exc)
 
-    def _proxy(self, sysid: int):
+    def _client(self, sysid: int):
         return self.link.vehicles[sysid]
 
     def _rates(self, p) -> None:
@@ -79,7 +93,7 @@ class LinkActuator:
     # ---------------------------------------------------------------- intents
     def start_scout(self, sysid: int, alt_m: float) -> None:
         def run():
-            p = self._proxy(sysid)
+            p = self._client(sysid)
             self._rates(p)
             p.set_mode(CopterMode.GUIDED)
             p.arm(True)
@@ -89,7 +103,7 @@ class LinkActuator:
 
     def start_tanker(self, sysid: int, alt_m: float) -> None:
         def run():
-            p = self._proxy(sysid)
+            p = self._client(sysid)
             self._rates(p)
             if p.landed:  # on the ground: arm and climb out in TAKEOFF mode
                 p.arm(True)
@@ -99,13 +113,13 @@ class LinkActuator:
 
     def goto(self, sysid: int, e_m: float, n_m: float, alt_m: float) -> None:
         try:
-            self._proxy(sysid).goto(e_m, n_m, alt_m)
+            self._client(sysid).goto(e_m, n_m, alt_m)
         except LinkError as exc:
             self.errors.append(str(exc))
 
     def fly_mission(self, sysid: int, items) -> None:
         def run():
-            p = self._proxy(sysid)
+            p = self._client(sysid)
             p.upload_mission(items)
             p.set_mission_current(1)
             p.set_mode(PlaneMode.AUTO)
@@ -115,15 +129,11 @@ class LinkActuator:
     def stage(self, sysid: int, e_m: float, n_m: float, alt_m: float) -> None:
         """GUIDED to a loiter point (ArduPlane loiters at a GUIDED target)."""
         def run():
-            p = self._proxy(sysid)
+            p = self._client(sysid)
             p.set_mode(PlaneMode.GUIDED)
             p.goto(e_m, n_m, alt_m)
 
         self._submit(sysid, run)
-
-    def hold(self, sysid: int, kind: str) -> None:
-        mode = PlaneMode.LOITER if kind == "tanker" else CopterMode.LOITER
-        self._submit(sysid, lambda: self._proxy(sysid).set_mode(mode))
 
     def close(self) -> None:
         self._stop.set()
@@ -148,9 +158,6 @@ class RecordingActuator:
 
     def fly_mission(self, sysid, items):
         self.calls.append(("fly_mission", sysid, len(items)))
-
-    def hold(self, sysid, kind):
-        self.calls.append(("hold", sysid, kind))
 
     def stage(self, sysid, e_m, n_m, alt_m):
         self.calls.append(("stage", sysid, round(e_m, 3), round(n_m, 3), alt_m))

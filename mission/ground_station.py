@@ -34,8 +34,8 @@ from contracts.scenario import ScenarioError, load_scenario, scenario_to_toml
 from models.geo import LocalFrame
 
 from .actuator import LinkActuator
-from .core import CORE_TYPES, MissionCore
 from .link import FleetLink, LinkError
+from .mission_loop import LOOP_MESSAGE_TYPES, MissionLoop
 from .planning import PlannerBridge
 from .policies import PolicySpecError, resolve_policy
 from .recorder import Recorder
@@ -129,7 +129,7 @@ class _Progress:
 
 
 class GroundStation:
-    """One mission: bus, recorder, link, (SITL child), core; ``run()`` returns the exit code."""
+    """One mission: bus, recorder, link, (SITL child), mission loop; ``run()`` returns the exit code."""
 
     def __init__(self, args, scenario, policy, seed: int):
         self.args, self.sc, self.policy, self.seed = args, scenario, policy, seed
@@ -138,7 +138,7 @@ class GroundStation:
         self.dir = Path(args.log_dir) / self.run_id
         self.frame = LocalFrame.from_site(scenario.site)
         self.scorer = Scorer(scenario)
-        self.bus = self.rec = self.link = self.child = self.actuator = self.core = None
+        self.bus = self.rec = self.link = self.child = self.actuator = self.mission = None
         self.summary: dict | None = None
         self._q: queue.Queue = queue.Queue()
         self._last_state_pub: dict[int, tuple[float, float]] = {}
@@ -149,16 +149,16 @@ class GroundStation:
         self.rec.write(topics.zenoh_key_to_topic(key), payload)
 
     def _on_truth(self, key: str, obj: dict) -> None:
-        """Truth goes to the recorder and the scorer; never to the core."""
+        """Truth goes to the recorder and the scorer; never to the mission loop."""
         try:
             self.rec.write(topics.zenoh_key_to_topic(key), obj)
         except ValueError:
             return
         self.scorer.on_truth(key, obj)
 
-    def _enqueue(self, proxy, msg) -> None:
-        if msg.get_type() in CORE_TYPES:
-            self._q.put((proxy.sysid, msg, time.perf_counter()))
+    def _enqueue(self, client, msg) -> None:
+        if msg.get_type() in LOOP_MESSAGE_TYPES:
+            self._q.put((client.sysid, msg, time.perf_counter()))
 
     def _tap(self, direction: str, sysid: int, msg, raw: bytes, t_s: float) -> None:
         self.rec.write_mavlink(direction, sysid, msg, raw, t_s)
@@ -185,8 +185,8 @@ class GroundStation:
         if self.args.sitl:
             self._start_sitl(self.link.local_port, listen)
         self.actuator = LinkActuator(self.link)
-        self.core = MissionCore(self.sc, self.policy, self.actuator, self._sink, seed=self.seed,
-                                planner=PlannerBridge(self.sc))
+        self.mission = MissionLoop(self.sc, self.policy, self.actuator, self._sink, seed=self.seed,
+                                   planner=PlannerBridge(self.sc))
 
     def _start_sitl(self, port: int, zenoh_listen: list[str]) -> None:
         cmd = [sys.executable, "-m", "sitl", "--scenario", str(self.dir / "scenario.toml"),
@@ -240,7 +240,7 @@ class GroundStation:
         raise StartError(f"only {len(self.link.vehicles)} of {n} vehicles heard within {self.args.start_timeout:.0f} s")
 
     def _publish_state(self, sysid: int) -> None:
-        view = self.core.views.get(sysid)
+        view = self.mission.fleet.views.get(sysid)
         if view is None or not view.has_position:
             return
         last_sim, last_wall = self._last_state_pub.get(sysid, (-1e9, -1e9))
@@ -254,24 +254,24 @@ class GroundStation:
         self.rec.write_location(state)
 
     def _progress_text(self) -> str:
-        core = self.core
-        known = len(core.tracker.confirmed_tracks())
+        mission = self.mission
+        known = len(mission.tracker.confirmed_tracks())
         out = sum(1 for e in self.scorer.events if e.get("kind") == "out")
-        modes = " ".join(f"{s}:{m}" for s, m in core.mode_names().items())
-        return (f"t={core.t_s:7.1f} s  fires known {known} out {out}  sorties {core.stats.sorties} "
-                f"drops {core.stats.drops}  {modes}")
+        modes = " ".join(f"{s}:{m}" for s, m in mission.mode_names().items())
+        return (f"t={mission.t_s:7.1f} s  fires known {known} out {out}  sorties {mission.stats.sorties} "
+                f"drops {mission.stats.drops}  {modes}")
 
     def _end_reason(self) -> tuple[bool, str] | None:
-        core = self.core
-        if self.scorer.all_out and core.started:
+        mission = self.mission
+        if self.scorer.all_out and mission.started:
             return True, "all fires out (referee)"
-        if core.believed_done():
+        if mission.believed_done():
             return True, "all fires out (team's belief)"
-        if core.t_s >= self.max_sim_s:
+        if mission.t_s >= self.max_sim_s:
             return True, "max sim time"
         if self.child is not None and self.child.poll() is not None:
             return False, f"SITL exited (code {self.child.returncode})"
-        if core.started and self.link.vehicles and not any(p.link_ok for p in self.link.vehicles.values()):
+        if mission.started and self.link.vehicles and not any(p.link_ok for p in self.link.vehicles.values()):
             return False, "link lost to every vehicle"
         return None
 
@@ -283,7 +283,7 @@ class GroundStation:
             except queue.Empty:
                 sysid = None
             if sysid is not None:
-                self.core.feed(sysid, msg, wall)
+                self.mission.feed(sysid, msg, wall)
                 if msg.get_type() == "GLOBAL_POSITION_INT":
                     self._publish_state(sysid)
             now = time.monotonic()
@@ -322,8 +322,8 @@ class GroundStation:
         return code
 
     def _finish(self, finished: bool, reason: str) -> None:
-        if self.core is not None:
-            self.summary = self.scorer.summary(self.core, self.policy.name, self.seed, finished, reason)
+        if self.mission is not None:
+            self.summary = self.scorer.summary(self.mission, self.policy.name, self.seed, finished, reason)
             try:
                 self._sink(topics.KEY_SUMMARY, self.summary)
             except Exception:  # noqa: BLE001 - the summary still reaches stdout and the file

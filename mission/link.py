@@ -1,15 +1,16 @@
-"""MAVLink fleet link: one UDP socket, one :class:`VehicleProxy` per vehicle system id.
+"""MAVLink fleet link: one UDP socket, one :class:`VehicleClient` per vehicle system id.
 
 Vehicles (``python -m sitl`` or real ones) send MAVLink 2 to the ground station's UDP port, each
 from its own socket. The link learns each vehicle's address from its HEARTBEATs, parses every
 datagram with a parser per source address (streams from different sockets must not share a
-parser state), keeps each proxy's state current and answers the request/response protocols
-(COMMAND_ACK with retries, the mission upload protocol with retries and timeouts).
+parser state), keeps each vehicle's mirror (``mission.vehicle_state.VehicleState``) current and
+answers the request/response protocols (COMMAND_ACK with retries, the mission upload protocol
+with retries and timeouts).
 
-Threads: one receiver thread owns the socket's read side and the proxies' state; callers of the
-blocking operations (``command``, ``upload_mission``) wait on per-proxy waiters the receiver
+Threads: one receiver thread owns the socket's read side and the vehicles' mirrors; callers of the
+blocking operations (``command``, ``upload_mission``) wait on per-vehicle waiters the receiver
 fills. Protocol timeouts are wall-clock (they are about the network); mission logic above this
-module runs on sim time, which :attr:`VehicleProxy.t_s` carries from MAVLink ``time_boot_ms``.
+module runs on sim time, which :attr:`VehicleClient.t_s` carries from MAVLink ``time_boot_ms``.
 
 Deviation from MAVProxy: its ``--out`` mirrors one link; :meth:`FleetLink.add_forward` mirrors
 every vehicle's traffic to another ground station and routes that station's packets back to the
@@ -29,22 +30,22 @@ from dataclasses import dataclass, field
 
 from contracts.dialect import mavlink
 from contracts.links import LinkUrlError, parse_link_url
-from contracts.vehicle import CopterMode, PlaneMode
 from models.geo import LocalFrame
+
+from .vehicle_state import VehicleState
 
 __all__ = [
     "LinkError",
     "CommandError",
     "MissionUploadError",
     "FleetLink",
-    "VehicleProxy",
+    "VehicleClient",
     "GCS_SYSID",
     "GCS_COMPID",
 ]
 
 GCS_SYSID = 255
 GCS_COMPID = 190  # MAV_COMP_ID_MISSIONPLANNER; MAVProxy uses 230, so both can share vehicles
-_ARMED_FLAG = 128  # MAV_MODE_FLAG_SAFETY_ARMED
 _CUSTOM_MODE_FLAG = 1  # MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 
 
@@ -83,109 +84,21 @@ class _Waiter:
 
 
 @dataclass
-class VehicleProxy:
-    """What the ground station knows about one vehicle, and the commands it can send it."""
+class VehicleClient(VehicleState):
+    """One vehicle on the link: its mirror (kept current by the receiver thread) and the
+    commands the ground station can send it (blocking request/response exchanges with retries)."""
 
-    sysid: int
-    link: FleetLink = field(repr=False)
+    link: FleetLink | None = field(default=None, repr=False)
     compid: int = 1
     addr: tuple | None = None
-    mav_type: int = 0
-    kind: str = "unknown"  # "scout" (multirotor) | "tanker" (fixed wing)
-    custom_mode: int = -1
-    armed: bool = False
-    t_s: float = 0.0  # vehicle sim time from time_boot_ms
-    lat_deg: float = math.nan
-    lon_deg: float = math.nan
-    alt_amsl_m: float = math.nan
-    e_m: float = math.nan
-    n_m: float = math.nan
-    u_m: float = math.nan
-    ve_m_s: float = 0.0
-    vn_m_s: float = 0.0
-    vu_m_s: float = 0.0
-    heading_deg: float = 0.0
-    position_t_s: float = math.nan  # time_boot_ms of the last GLOBAL_POSITION_INT, s
-    battery_pct: float = -1.0
-    mission_seq: int = -1
-    mission_count: int = 0
-    mission_reached: int = -1
-    landed_state: int = 0
-    last_heartbeat_wall: float = 0.0
-    last_position_wall: float = 0.0
-    n_heartbeats: int = 0
-    link_ok: bool = True
-    statustexts: list = field(default_factory=list, repr=False)
+    last_heartbeat_wall: float = 0.0  # time.monotonic() of the last HEARTBEAT (the link's loss detection)
     _waiters: list = field(default_factory=list, repr=False)
 
-    # ---------------------------------------------------------------- state
-    @property
-    def mode(self) -> str:
-        names = CopterMode.NAMES if self.kind == "scout" else PlaneMode.NAMES
-        return names.get(self.custom_mode, f"MODE{self.custom_mode}")
-
-    @property
-    def has_position(self) -> bool:
-        return math.isfinite(self.e_m)
-
-    @property
-    def landed(self) -> bool:
-        return self.landed_state == 1  # MAV_LANDED_STATE_ON_GROUND
-
-    def state_dict(self) -> dict:
-        """The VEHICLE_STATE payload of contracts.topics."""
-        return {
-            "t": self.t_s, "sysid": self.sysid, "kind": self.kind, "mode": self.mode,
-            "custom_mode": self.custom_mode, "armed": self.armed,
-            "lat_deg": self.lat_deg, "lon_deg": self.lon_deg, "alt_amsl_m": self.alt_amsl_m,
-            "e_m": self.e_m, "n_m": self.n_m, "u_m": self.u_m,
-            "ve_m_s": self.ve_m_s, "vn_m_s": self.vn_m_s, "vu_m_s": self.vu_m_s,
-            "heading_deg": self.heading_deg, "battery_pct": self.battery_pct,
-            "mission_seq": self.mission_seq, "mission_count": self.mission_count,
-            "landed": self.landed, "link_ok": self.link_ok,
-        }
-
-    def _on_message(self, msg, frame: LocalFrame | None) -> None:
-        """Fold one received message into the state (receiver thread)."""
-        mtype = msg.get_type()
-        tb = getattr(msg, "time_boot_ms", None)
-        if tb is not None and tb / 1000.0 > self.t_s:
-            self.t_s = tb / 1000.0
-        if mtype == "HEARTBEAT":
-            self.mav_type = msg.type
-            self.kind = "tanker" if msg.type == mavlink.MAV_TYPE_FIXED_WING else "scout"
-            self.custom_mode = int(msg.custom_mode)
-            self.armed = bool(msg.base_mode & _ARMED_FLAG)
+    def apply(self, msg) -> None:
+        """Fold one received message into the mirror and hand it to whoever waits for it (receiver thread)."""
+        super().apply(msg)
+        if msg.get_type() == "HEARTBEAT":
             self.last_heartbeat_wall = time.monotonic()
-            self.n_heartbeats += 1
-            self.link_ok = True
-        elif mtype == "GLOBAL_POSITION_INT":
-            self.lat_deg, self.lon_deg = msg.lat * 1e-7, msg.lon * 1e-7
-            self.alt_amsl_m = msg.alt * 1e-3
-            if frame is not None:
-                self.e_m, self.n_m, _ = frame.to_enu(self.lat_deg, self.lon_deg)
-            self.u_m = msg.relative_alt * 1e-3
-            self.ve_m_s, self.vn_m_s, self.vu_m_s = msg.vy / 100.0, msg.vx / 100.0, -msg.vz / 100.0
-            if msg.hdg != 65535:
-                self.heading_deg = msg.hdg / 100.0
-            self.position_t_s = msg.time_boot_ms / 1000.0
-            self.last_position_wall = time.monotonic()
-        elif mtype == "SYS_STATUS":
-            self.battery_pct = float(msg.battery_remaining)
-        elif mtype == "BATTERY_STATUS" and msg.battery_remaining >= 0:
-            self.battery_pct = float(msg.battery_remaining)
-        elif mtype == "MISSION_CURRENT":
-            self.mission_seq = int(msg.seq)
-            total = getattr(msg, "total", 0)
-            if total and total != 65535:
-                self.mission_count = int(total)
-        elif mtype == "MISSION_ITEM_REACHED":
-            self.mission_reached = int(msg.seq)
-        elif mtype == "EXTENDED_SYS_STATE":
-            self.landed_state = int(msg.landed_state)
-        elif mtype == "STATUSTEXT":
-            self.statustexts.append((self.t_s, msg.severity, msg.text))
-            del self.statustexts[:-50]
         for w in list(self._waiters):
             if w.msg is None and w.pred(msg):
                 w.msg = msg
@@ -280,7 +193,7 @@ class VehicleProxy:
     def upload_mission(self, items: list, retries: int = 8, timeout_s: float = 0.5) -> None:
         """The MAVLink mission upload protocol (MISSION_COUNT, item requests, MISSION_ACK).
 
-        ``items`` are :class:`sitl.vehicle_api.MissionItem` (item 0 = home, ArduPilot style).
+        ``items`` are :class:`contracts.vehicle.MissionItem` (item 0 = home, ArduPilot style).
         A missing request is answered by resending the count or the last item, up to
         ``retries`` times in a row; a NACK raises :class:`MissionUploadError`.
         """
@@ -351,7 +264,7 @@ class FleetLink:
         self.tap = tap
         self.mav = mavlink.MAVLink(_Sink(), sysid, compid)
         self.mav.robust_parsing = True
-        self.vehicles: dict[int, VehicleProxy] = {}
+        self.vehicles: dict[int, VehicleClient] = {}
         self.counters: Counter = Counter()
         self.sent_by_type: Counter = Counter()
         self.recv_by_type: Counter = Counter()
@@ -386,7 +299,7 @@ class FleetLink:
 
     # ---------------------------------------------------------------- receive
     def on_message(self, fn: Callable) -> None:
-        """``fn(proxy, msg)`` is called from the receiver thread for every vehicle message."""
+        """``fn(client, msg)`` is called from the receiver thread for every vehicle message."""
         self._listeners.append(fn)
 
     def _parser(self, addr):
@@ -431,24 +344,25 @@ class FleetLink:
     def _dispatch(self, msg, addr) -> None:
         sysid = msg.get_srcSystem()
         with self._lock:
-            proxy = self.vehicles.get(sysid)
-            if proxy is None:
+            client = self.vehicles.get(sysid)
+            if client is None:
                 if msg.get_type() != "HEARTBEAT" or msg.type == mavlink.MAV_TYPE_GCS:
                     self.counters["unknown_sysid"] += 1
                     return
-                proxy = VehicleProxy(sysid=sysid, link=self, compid=msg.get_srcComponent(), addr=addr)
-                self.vehicles[sysid] = proxy
+                client = VehicleClient(sysid=sysid, frame=self.frame, link=self, compid=msg.get_srcComponent(),
+                                       addr=addr)
+                self.vehicles[sysid] = client
                 self.counters["discovered"] += 1
-            proxy.addr = addr
+            client.addr = addr
             self.recv_by_type[msg.get_type()] += 1
             try:
-                proxy._on_message(msg, self.frame)
+                client.apply(msg)
             except Exception:  # noqa: BLE001 - a field out of range must not kill the receiver
                 self.counters["bad_message"] += 1
         if self.tap is not None:
             self.tap("in", sysid, msg, msg.get_msgbuf(), self.sim_time_s)
         for fn in self._listeners:
-            fn(proxy, msg)
+            fn(client, msg)
 
     def _handle_forward_datagram(self, sock, data: bytes, addr) -> None:
         """Packets from a watching ground station: pass to the vehicle they name (0 = all)."""
@@ -461,9 +375,9 @@ class FleetLink:
             if msg.get_type() == "BAD_DATA":
                 continue
             target = getattr(msg, "target_system", 0)
-            for proxy in list(self.vehicles.values()):
-                if (target in (0, proxy.sysid)) and proxy.addr is not None:
-                    self._sendto(msg.get_msgbuf(), proxy.addr)
+            for client in list(self.vehicles.values()):
+                if (target in (0, client.sysid)) and client.addr is not None:
+                    self._sendto(msg.get_msgbuf(), client.addr)
 
     # ---------------------------------------------------------------- send
     def _sendto(self, buf: bytes, addr) -> None:
@@ -474,15 +388,15 @@ class FleetLink:
 
     def send(self, sysid: int, msg) -> None:
         """Encode with our sysid/compid and one sequence counter, send to vehicle ``sysid``."""
-        proxy = self.vehicles.get(sysid)
-        if proxy is None or proxy.addr is None:
+        client = self.vehicles.get(sysid)
+        if client is None or client.addr is None:
             raise LinkError(f"no vehicle with sysid {sysid} on this link")
         if self._quiet.is_set():
             raise LinkError("link is shutting down: nothing more is sent")
         with self._send_lock:
             buf = msg.pack(self.mav)
             self.mav.seq = (self.mav.seq + 1) % 256
-            self._sendto(buf, proxy.addr)
+            self._sendto(buf, client.addr)
             self.sent_by_type[msg.get_type()] += 1
         if self.tap is not None:
             self.tap("out", sysid, msg, bytes(buf), self.sim_time_s)
@@ -499,15 +413,15 @@ class FleetLink:
                     self._sendto(hb.pack(self.mav), self._peer)
                     self.mav.seq = (self.mav.seq + 1) % 256
             now = time.monotonic()
-            for proxy in list(self.vehicles.values()):
+            for client in list(self.vehicles.values()):
                 try:
-                    self.send(proxy.sysid, hb)
+                    self.send(client.sysid, hb)
                 except LinkError:
                     pass
-                lost = now - proxy.last_heartbeat_wall > self.heartbeat_timeout_s
-                if lost and proxy.link_ok:
+                lost = now - client.last_heartbeat_wall > self.heartbeat_timeout_s
+                if lost and client.link_ok:
                     self.counters["heartbeat_lost"] += 1
-                proxy.link_ok = not lost
+                client.link_ok = not lost
 
     def add_forward(self, url: str) -> None:
         """Mirror all vehicle traffic to ``udp:HOST:PORT`` and route its replies back."""
@@ -529,7 +443,7 @@ class FleetLink:
         """Fleet sim time: the latest vehicle telemetry time (lockstep SITL: all agree)."""
         return max((p.t_s for p in self.vehicles.values()), default=0.0)
 
-    def wait_vehicles(self, n: int, timeout_s: float) -> list[VehicleProxy]:
+    def wait_vehicles(self, n: int, timeout_s: float) -> list[VehicleClient]:
         """Wait until ``n`` vehicles were heard with a position; sorted by sysid."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:

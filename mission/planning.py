@@ -1,4 +1,4 @@
-"""The core's bridge to ``planner``: which targets, which tankers, and the allocation call.
+"""The scouts' bridge to ``planner``: which targets, which tankers, and the allocation call.
 
 Targets: the fire the scout observed plus every other confirmed track within half a camera
 footprint of it that no open task serves (the fires the scout can vouch for). Tankers: the free
@@ -48,42 +48,44 @@ class PlannerBridge:
         self.sc = scenario
         self.config = planner.PlannerConfig.from_scenario(scenario)
 
-    def _targets(self, core, track):
-        busy = {tid for t in core.tasks if t.status not in ("done", "aborted") for tid in t.track_ids}
+    def _targets(self, track, tracker, busy: set[int]):
         radius = 0.5 * self.config.fov_width_m
         out = [track]
-        for tr in core.tracker.confirmed_tracks():
+        for tr in tracker.confirmed_tracks():
             if tr.id == track.id or tr.id in busy:
                 continue
             if math.hypot(*(tr.position_m - track.position_m)) <= radius:
                 out.append(tr)
         return out
 
-    def _tanker_state(self, core, tid: int):
+    def _tanker_state(self, tankers, tid: int):
         """The tanker as the planner sees it. The bound must include the mission hand-over
         (upload and AUTO, measured on earlier sorties, in sim seconds) plus the roll reversal,
         with the pose moved on along the loiter circle for that time, and the autopilot's
         effective turn radius (``L1_TURN_FACTOR`` times the scenario's bank-limited radius; the
         vehicle's LIM_ROLL_CD is the scenario's bank_max_deg); the run-in is in
-        ``PlannerConfig.run_in_m`` (from ``[tankers] run_in_m``, as ``core.drop_run`` flies it)."""
-        v = core.views[tid]
-        tv = core.tankers[tid]
+        ``PlannerConfig.run_in_m`` (from ``[tankers] run_in_m``, as ``drop_geometry.drop_run`` flies it)."""
+        v = tankers.fleet.views[tid]
+        tv = tankers.tankers[tid]
         left_s = self.sc.tankers.battery_s * max(v.battery_pct, 0.0) / 100.0 if v.battery_pct >= 0 else None
         # Where it will be when it starts to turn the planned way: on along its loiter circle
         # about the staging point for the hand-over and the roll reversal.
-        lead_s = core.handover_estimate_s() + ROLL_REVERSAL_S
+        lead_s = tankers.handover_estimate_s() + ROLL_REVERSAL_S
         e, n, h = pose_along_turn(v.e_m, v.n_m, v.ve_m_s, v.vn_m_s, tv.staging_en, lead_s)
         st = self._planner.TankerState.from_scenario(
             self.sc, id=tid, position_m=(e, n), heading_rad=h, loads_remaining=tv.loads_left,
-            battery_time_left_s=left_s, available_at_s=core.t_s + lead_s)
+            battery_time_left_s=left_s, available_at_s=tankers.fleet.t_s + lead_s)
         return dataclasses.replace(st, min_turn_radius_m=st.min_turn_radius_m * L1_TURN_FACTOR,
                                    omega_max_rad_s=st.omega_max_rad_s / L1_TURN_FACTOR)
 
-    def plan(self, core, track, free_tankers: list[int]):
-        """``planner.Allocation`` (``tanker_id``, ``plan``), or None when nobody can serve."""
-        targets = self._targets(core, track)
-        tankers = [self._tanker_state(core, tid) for tid in free_tankers]
-        alloc = self._planner.allocate(targets, tankers, self.config, now_s=core.t_s, first_id=track.id)
+    def plan(self, track, free_tankers: list[int], tracker, tankers):
+        """``planner.Allocation`` (``tanker_id``, ``plan``), or None when nobody can serve.
+
+        ``track``: the observed fire; ``tracker``: the team's ``estimators.FirespotTracker``;
+        ``tankers``: the ``mission.tankers.TankerMachine`` (poses, loads, open tasks, hand-over)."""
+        targets = self._targets(track, tracker, tankers.busy_track_ids())
+        states = [self._tanker_state(tankers, tid) for tid in free_tankers]
+        alloc = self._planner.allocate(targets, states, self.config, now_s=tankers.fleet.t_s, first_id=track.id)
         if alloc.tanker_id is None or alloc.plan is None:
             return None
         return alloc

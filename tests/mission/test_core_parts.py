@@ -1,4 +1,4 @@
-"""Pieces of the mission core checked against independent computations."""
+"""Pieces of the mission loop checked against independent computations."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 
 from contracts.scenario import load_scenario
 from contracts.vehicle import DROP_SERVO_CHANNEL, DROP_SERVO_PWM_RELEASE
-from mission.core import drop_run, mission_items
+from mission.drop_geometry import drop_run, mission_items, release_estimate
 from mission.sweep import SweepPlan
 from models.aircraft import retardant_throw_m as release_lead_m
 from models.geo import LocalFrame
@@ -99,9 +99,6 @@ def test_release_estimate_moves_the_last_report_onto_the_release_line():
     the estimate is the crossing (position and time), the footprint one throw further on."""
     from types import SimpleNamespace
 
-    from contracts.scenario import load_scenario
-    from mission.core import MissionCore
-
     sc = load_scenario("test")
     h = math.radians(70.0)
     u = np.array([math.sin(h), math.cos(h)])
@@ -112,7 +109,7 @@ def test_release_estimate_moves_the_last_report_onto_the_release_line():
     p = rel - 0.3 * closing * u + 4.0 * np.array([u[1], -u[0]])  # 4 m right of the line, 0.3 s to go
     v = SimpleNamespace(e_m=p[0], n_m=p[1], ve_m_s=vel[0], vn_m_s=vel[1], position_t_s=100.0, u_m=120.0,
                         heading_deg=70.0)
-    got = MissionCore.release_estimate(SimpleNamespace(sc=sc), v, (*rel, *u))
+    got = release_estimate(v, (*rel, *u), sc.tankers)
     crossing = p + vel * 0.3
     assert (got["release_e_m"], got["release_n_m"]) == pytest.approx(tuple(crossing), abs=1e-6)
     assert got["release_t_s"] == pytest.approx(100.3)
@@ -121,7 +118,7 @@ def test_release_estimate_moves_the_last_report_onto_the_release_line():
     fp = crossing + throw * vel / speed
     assert (got["footprint_e_m"], got["footprint_n_m"]) == pytest.approx(tuple(fp), abs=1e-6)
     # a report far from the line (not the line being flown) is kept as it is
-    far = MissionCore.release_estimate(SimpleNamespace(sc=sc), v, (rel[0] + 2000 * u[0], rel[1] + 2000 * u[1], *u))
+    far = release_estimate(v, (rel[0] + 2000 * u[0], rel[1] + 2000 * u[1], *u), sc.tankers)
     assert (far["release_e_m"], far["release_n_m"]) == pytest.approx((p[0], p[1]))
 
 

@@ -22,7 +22,7 @@ from contracts import topics
 from contracts.dialect import mavlink
 from contracts.scenario import load_scenario
 from mission.actuator import RecordingActuator
-from mission.core import MissionCore
+from mission.mission_loop import MissionLoop
 from mission.planning import PlannerBridge
 from mission.policies import resolve_policy
 
@@ -114,7 +114,7 @@ def test_decisions_replay_identically_without_truth(mission_run):
     sc = load_scenario(mission_run["dir"] / "scenario.toml")
     live = [p for t, _, _, p in msgs if t == topics.TOPIC_DECISION]
     replayed = []
-    core = MissionCore(sc, resolve_policy("myopic", sc), RecordingActuator(),
+    core = MissionLoop(sc, resolve_policy("myopic", sc), RecordingActuator(),
                        lambda k, p: replayed.append(p) if k == topics.KEY_DECISION else None,
                        seed=1, planner=PlannerBridge(sc))
     parser = mavlink.MAVLink(None)
@@ -134,7 +134,7 @@ def test_tanker_whose_heartbeat_is_lost_gets_no_task_and_is_reported(mission_run
     """Replay the recorded vehicle messages, but the tanker falls silent after its first sortie
     for 300 s of sim time: the core reports it lost ~HEARTBEAT_TIMEOUT_S after its last
     heartbeat, dispatches nothing to it while lost (the live run did), and reports it back."""
-    from mission.core import HEARTBEAT_TIMEOUT_S
+    from mission.vehicle_state import HEARTBEAT_TIMEOUT_S
 
     _, msgs = _read_mcap(mission_run["dir"])
     sc = load_scenario(mission_run["dir"] / "scenario.toml")
@@ -145,7 +145,7 @@ def test_tanker_whose_heartbeat_is_lost_gets_no_task_and_is_reported(mission_run
     silent_to = silent_from + 300.0
     assert any(p["tanker"] == tanker and silent_from + HEARTBEAT_TIMEOUT_S + 1 < p["t"] < silent_to for p in live)
     out = []
-    core = MissionCore(sc, resolve_policy("myopic", sc), RecordingActuator(), lambda k, p: out.append((k, p)),
+    core = MissionLoop(sc, resolve_policy("myopic", sc), RecordingActuator(), lambda k, p: out.append((k, p)),
                        seed=1, planner=PlannerBridge(sc))
     parser = mavlink.MAVLink(None)
     for t, _, _, p in msgs:

@@ -1,0 +1,22 @@
+"""The mission loop's counters, read by the summary (``mission.score``) and the progress line."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+__all__ = ["MissionStats"]
+
+
+@dataclass
+class MissionStats:
+    decisions: int = 0
+    explore: int = 0
+    exploit: int = 0
+    sorties: int = 0
+    drops: int = 0
+    latencies_ms: list = field(default_factory=list)  # per decision: telemetry arrival -> command sent (wall)
+    queue_ms: list = field(default_factory=list)  # per decision: arrival -> the loop took the message (wall)
+    detections: int = 0
+    bad_detections: int = 0
+    plan_failures: int = 0
+    links_lost: int = 0

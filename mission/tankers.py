@@ -1,0 +1,227 @@
+"""The tanker state machine: staging, sorties (mission upload, AUTO, drops), reload.
+
+Per tanker: GUIDED to its staging point -> free once back there -> a task (``uploaded`` ->
+``flying`` once AUTO and the upload's MISSION_ACK are seen -> one ``drop`` per release item
+passed -> ``done``, or ``aborted`` when it never started or left AUTO before a drop) -> back to
+staging; a tanker with no loads left is not staged: its mission ends, the autopilot flies RTL
+and reloads, and the tanker rejoins the pool on its "Reloaded" STATUSTEXT (or after a
+worst-case time). It reads only the fleet's mirrors (``mission.vehicle_state``) and commands
+through an actuator; each task's progress goes out on ``firefight/tasks/<sysid>``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from contracts import topics
+from contracts.vehicle import PlaneMode
+
+from .drop_geometry import release_estimate, sortie_mission, staging_point, tanker_turn_radius_m
+from .stats import MissionStats
+from .vehicle_state import FleetState
+
+if TYPE_CHECKING:
+    from .actuator import Actuator
+
+__all__ = ["Tanker", "TankerMachine", "TankerTask", "UPLOAD_TIMEOUT_S"]
+
+#: Sim seconds a sortie may stay "uploaded" (not yet flying) before it counts as failed.
+UPLOAD_TIMEOUT_S = 120.0
+
+
+@dataclass
+class TankerTask:
+    task_id: int
+    tanker: int
+    scout: int
+    track_ids: tuple[int, ...]
+    points: list
+    t_ub_s: float | None
+    guarantee: float | None
+    dispatched_t: float
+    releases: list[int]
+    n_items: int
+    status: str = "planned"  # planned, uploaded, flying, drop, done, aborted
+    drops_done: int = 0
+    done_t: float | None = None
+    last_drop_t: float | None = None
+    flying_t: float | None = None
+    release_lines: list = field(default_factory=list)  # per release: (e, n, ue, un) of its waypoint's leg
+    reached_mark: int = 0  # the mirror's MISSION_ITEM_REACHED count when it started flying
+
+    @property
+    def is_open(self) -> bool:
+        return self.status not in ("done", "aborted")
+
+
+@dataclass
+class Tanker:
+    loads_left: int
+    task: TankerTask | None = None
+    staging_en: tuple[float, float] = (0.0, 0.0)
+    reloading_since: float | None = None
+
+
+class TankerMachine:
+    """See the module docstring. ``publish(key, payload)`` is the bus (and the recorder)."""
+
+    def __init__(self, scenario, fleet: FleetState, actuator: Actuator, publish: Callable[[str, dict], None],
+                 stats: MissionStats):
+        self.sc = scenario
+        self.fleet = fleet
+        self.act = actuator
+        self.publish = publish
+        self.stats = stats
+        self.tankers: dict[int, Tanker] = {}
+        self.tasks: list[TankerTask] = []
+        self.drop_log: list[dict] = []
+
+    def __contains__(self, sysid: int) -> bool:
+        return sysid in self.tankers
+
+    def start(self, tanker_ids: list[int]) -> None:
+        """Take the tankers into the pool (full), start them and send each to its staging point."""
+        for k, tid in enumerate(tanker_ids):
+            self.tankers[tid] = Tanker(loads_left=self.sc.tankers.capacity_drops,
+                                       staging_en=staging_point(self.sc, k, len(tanker_ids)))
+            self.act.start_tanker(tid, self.sc.tankers.altitude_m)
+            self._stage(tid)
+
+    # ------------------------------------------------------------------ what others read
+    def turn_radius_m(self) -> float:
+        return tanker_turn_radius_m(self.sc.tankers)
+
+    def free(self) -> list[int]:
+        """Tankers with retardant, no open task, a live link and back at their staging point
+        (from there a drop run's run-in is on the way in; see ``drop_geometry.staging_point``)."""
+        near = 2.0 * self.turn_radius_m()
+        out = []
+        for tid, tv in self.tankers.items():
+            v = self.fleet.views[tid]
+            if tv.loads_left <= 0 or tid in self.fleet.lost or tv.reloading_since is not None:
+                continue
+            if tv.task is not None and tv.task.is_open:
+                continue
+            if math.hypot(v.e_m - tv.staging_en[0], v.n_m - tv.staging_en[1]) <= near:
+                out.append(tid)
+        return out
+
+    def busy_track_ids(self) -> set[int]:
+        """Tracks an open task serves."""
+        return {i for t in self.tasks if t.is_open for i in t.track_ids}
+
+    def free_at_s(self, tid: int) -> float:
+        """When the tanker's open task should be over (its T_UB after dispatch), else now."""
+        tv, t = self.tankers[tid], self.fleet.t_s
+        if tv.task is not None and tv.task.is_open:
+            return max(tv.task.dispatched_t + (tv.task.t_ub_s or 0.0), t)
+        return t
+
+    def handover_estimate_s(self) -> float:
+        """Sim seconds from dispatch until the tanker flies the mission: the median of the
+        sorties so far (2 s before the first)."""
+        past = [t.flying_t - t.dispatched_t for t in self.tasks if t.flying_t is not None]
+        return float(np.median(past)) if past else 2.0
+
+    # ------------------------------------------------------------------ sorties
+    def assign(self, tid: int, plan, scout: int) -> TankerTask:
+        """Send tanker ``tid`` the planner's ``plan`` (its first ``loads_left`` points) for
+        ``scout``; the task is ``uploaded`` (announce it with :meth:`publish_task`)."""
+        tv, v = self.tankers[tid], self.fleet.views[tid]
+        pts = list(plan.points)[: tv.loads_left]
+        sortie = sortie_mission(self.fleet.frame, self.sc, (v.e_m, v.n_m, math.radians(v.heading_deg)), pts)
+        ids = tuple(sorted({i for p in pts for i in p.track_ids}))
+        tk = TankerTask(task_id=len(self.tasks), tanker=tid, scout=scout, track_ids=ids, points=pts,
+                        t_ub_s=plan.t_ub_s, guarantee=plan.guarantee, dispatched_t=self.fleet.t_s,
+                        releases=sortie.releases, n_items=len(sortie.items), release_lines=sortie.release_lines)
+        self.tasks.append(tk)
+        tv.task = tk
+        self.stats.sorties += 1
+        self.act.fly_mission(tid, sortie.items)
+        tk.status = "uploaded"
+        return tk
+
+    def step(self, tid: int) -> None:
+        """Advance tanker ``tid`` after one of its messages."""
+        tv, v = self.tankers[tid], self.fleet.views[tid]
+        if tv.reloading_since is not None:
+            self._check_reload(tid)
+        tk = tv.task
+        if tk is None or not tk.is_open:
+            return
+        t = self.fleet.t_s
+        auto = v.custom_mode == PlaneMode.AUTO
+        acked = self.fleet.mission_ack_t.get(tid, -math.inf) >= tk.dispatched_t
+        if tk.status == "uploaded" and auto and acked and v.mission_seq >= 1:
+            tk.status = "flying"
+            tk.flying_t = t
+            tk.reached_mark = v.n_mission_reached  # MISSION_ITEM_REACHED of the previous mission must not count
+            self.publish_task(tk)
+        if tk.status not in ("flying", "drop"):
+            if t - tk.dispatched_t > UPLOAD_TIMEOUT_S:  # never started: the upload failed
+                self._finish_task(tk, "aborted")
+            return
+
+        def released(seq):  # past the release item, or the autopilot reported reaching it
+            return v.mission_seq > seq or (v.n_mission_reached > tk.reached_mark and v.mission_reached >= seq)
+
+        while tk.drops_done < len(tk.releases) and released(tk.releases[tk.drops_done]):
+            self._record_drop(tk, v)
+        if tk.drops_done == len(tk.releases) or not auto:
+            self._finish_task(tk, "done" if tk.drops_done else "aborted")
+
+    def _stage(self, tid: int) -> None:
+        e, n = self.tankers[tid].staging_en
+        self.act.stage(tid, e, n, self.sc.tankers.altitude_m)
+
+    def _check_reload(self, tid: int) -> None:
+        """Reloaded when the autopilot says so (STATUSTEXT), or after the worst-case time."""
+        tv, v = self.tankers[tid], self.fleet.views[tid]
+        said = any(t >= tv.reloading_since and "reloaded" in str(txt).lower() for t, _, txt in v.statustexts)
+        tk = self.sc.tankers
+        far_m = math.hypot(self.sc.site.airbase_e_m - v.e_m, self.sc.site.airbase_n_m - v.n_m)
+        far_s = 2.0 * far_m / tk.cruise_speed_m_s
+        if said or self.fleet.t_s - tv.reloading_since > tk.reload_time_s + far_s + 300.0:
+            tv.loads_left = tk.capacity_drops
+            tv.reloading_since = None
+            self._stage(tid)
+
+    def _record_drop(self, tk: TankerTask, v) -> None:
+        line = tk.release_lines[tk.drops_done] if tk.drops_done < len(tk.release_lines) else None
+        tk.drops_done += 1
+        tk.status = "drop"
+        tk.last_drop_t = self.fleet.t_s
+        self.tankers[tk.tanker].loads_left -= 1
+        self.stats.drops += 1
+        rel = release_estimate(v, line, self.sc.tankers)
+        self.drop_log.append({"t": self.fleet.t_s, "tanker": tk.tanker, "task_id": tk.task_id, "drop_e_m": v.e_m,
+                              "drop_n_m": v.n_m, "heading_deg": v.heading_deg, **rel})
+        self.publish_task(tk, drop_e_m=v.e_m, drop_n_m=v.n_m, heading_deg=v.heading_deg, **rel)
+
+    def _finish_task(self, tk: TankerTask, status: str) -> None:
+        tk.status, tk.done_t = status, self.fleet.t_s
+        extra = {}
+        if status == "done":
+            end = tk.last_drop_t if tk.last_drop_t is not None else self.fleet.t_s
+            extra["service_time_s"] = end - tk.dispatched_t
+        self.publish_task(tk, **extra)
+        tv = self.tankers[tk.tanker]
+        if tv.loads_left > 0:
+            self._stage(tk.tanker)
+        else:  # empty: the mission ends, the autopilot goes RTL and reloads at the airbase
+            tv.reloading_since = self.fleet.t_s
+
+    def publish_task(self, tk: TankerTask, **extra) -> None:
+        pts = [p.to_dict() if hasattr(p, "to_dict") else dict(p) for p in tk.points]
+        for p in pts:
+            p["track_ids"] = list(p.get("track_ids", []))
+        payload = {"t": self.fleet.t_s, "tanker": tk.tanker, "task_id": tk.task_id, "status": tk.status, "points": pts,
+                   "t_ub_s": tk.t_ub_s, "guarantee": tk.guarantee, "dispatched_t": tk.dispatched_t,
+                   "scout": tk.scout, "track_ids": list(tk.track_ids), "drops_done": tk.drops_done}
+        payload.update(extra)
+        self.publish(topics.key_tasks(tk.tanker), payload)

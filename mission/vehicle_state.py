@@ -1,0 +1,172 @@
+"""What the ground station knows about its vehicles, mirrored from their MAVLink messages alone.
+
+:class:`VehicleState` is one vehicle's mirror: :meth:`VehicleState.apply` folds one message into
+it (mode, position in ENU, velocity, battery, mission progress, landed state, status texts).
+:class:`FleetState` holds one mirror per sysid on the fleet's sim time (the latest
+``time_boot_ms`` heard), the MISSION_ACKs and the heartbeat loss on that same clock. Both are
+pure: no socket, no wall clock, no link. The state machines (``mission.scouts``,
+``mission.tankers``) read them; ``mission.link.VehicleClient`` is a mirror that also sends.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from contracts.dialect import mavlink
+from contracts.vehicle import CopterMode, PlaneMode
+from models.geo import LocalFrame
+
+__all__ = ["VehicleState", "FleetState", "HEARTBEAT_TIMEOUT_S"]
+
+#: Sim seconds without a HEARTBEAT (vehicles send 1 Hz) before the fleet counts a vehicle as lost.
+HEARTBEAT_TIMEOUT_S = 5.0
+_ARMED_FLAG = 128  # MAV_MODE_FLAG_SAFETY_ARMED
+
+
+@dataclass
+class VehicleState:
+    """One vehicle as its messages describe it. ``frame`` converts lat/lon to ENU (None: no ENU)."""
+
+    sysid: int
+    frame: LocalFrame | None = field(default=None, repr=False, compare=False)
+    mav_type: int = 0
+    kind: str = "unknown"  # "scout" (multirotor) | "tanker" (fixed wing)
+    custom_mode: int = -1
+    armed: bool = False
+    t_s: float = 0.0  # vehicle sim time from time_boot_ms
+    lat_deg: float = math.nan
+    lon_deg: float = math.nan
+    alt_amsl_m: float = math.nan
+    e_m: float = math.nan
+    n_m: float = math.nan
+    u_m: float = math.nan
+    ve_m_s: float = 0.0
+    vn_m_s: float = 0.0
+    vu_m_s: float = 0.0
+    heading_deg: float = 0.0
+    position_t_s: float = math.nan  # time_boot_ms of the last GLOBAL_POSITION_INT, s
+    battery_pct: float = -1.0
+    mission_seq: int = -1
+    mission_count: int = 0
+    mission_reached: int = -1
+    n_mission_reached: int = 0  # MISSION_ITEM_REACHED messages so far (which ones are new)
+    landed_state: int = 0
+    n_heartbeats: int = 0
+    link_ok: bool = True
+    statustexts: list = field(default_factory=list, repr=False)  # (t_s, severity, text), the last 50
+
+    @property
+    def mode(self) -> str:
+        names = CopterMode.NAMES if self.kind == "scout" else PlaneMode.NAMES
+        return names.get(self.custom_mode, f"MODE{self.custom_mode}")
+
+    @property
+    def has_position(self) -> bool:
+        return math.isfinite(self.e_m)
+
+    @property
+    def landed(self) -> bool:
+        return self.landed_state == 1  # MAV_LANDED_STATE_ON_GROUND
+
+    def state_dict(self) -> dict:
+        """The VEHICLE_STATE payload of contracts.topics."""
+        return {
+            "t": self.t_s, "sysid": self.sysid, "kind": self.kind, "mode": self.mode,
+            "custom_mode": self.custom_mode, "armed": self.armed,
+            "lat_deg": self.lat_deg, "lon_deg": self.lon_deg, "alt_amsl_m": self.alt_amsl_m,
+            "e_m": self.e_m, "n_m": self.n_m, "u_m": self.u_m,
+            "ve_m_s": self.ve_m_s, "vn_m_s": self.vn_m_s, "vu_m_s": self.vu_m_s,
+            "heading_deg": self.heading_deg, "battery_pct": self.battery_pct,
+            "mission_seq": self.mission_seq, "mission_count": self.mission_count,
+            "landed": self.landed, "link_ok": self.link_ok,
+        }
+
+    def apply(self, msg) -> None:
+        """Fold one received message into the state; types it does not use are ignored."""
+        mtype = msg.get_type()
+        tb = getattr(msg, "time_boot_ms", None)
+        if tb is not None and tb / 1000.0 > self.t_s:
+            self.t_s = tb / 1000.0
+        if mtype == "HEARTBEAT":
+            self.mav_type = msg.type
+            self.kind = "tanker" if msg.type == mavlink.MAV_TYPE_FIXED_WING else "scout"
+            self.custom_mode = int(msg.custom_mode)
+            self.armed = bool(msg.base_mode & _ARMED_FLAG)
+            self.n_heartbeats += 1
+            self.link_ok = True
+        elif mtype == "GLOBAL_POSITION_INT":
+            self.lat_deg, self.lon_deg = msg.lat * 1e-7, msg.lon * 1e-7
+            self.alt_amsl_m = msg.alt * 1e-3
+            if self.frame is not None:
+                self.e_m, self.n_m, _ = self.frame.to_enu(self.lat_deg, self.lon_deg)
+            self.u_m = msg.relative_alt * 1e-3
+            self.ve_m_s, self.vn_m_s, self.vu_m_s = msg.vy / 100.0, msg.vx / 100.0, -msg.vz / 100.0
+            if msg.hdg != 65535:
+                self.heading_deg = msg.hdg / 100.0
+            self.position_t_s = msg.time_boot_ms / 1000.0
+        elif mtype == "SYS_STATUS":
+            self.battery_pct = float(msg.battery_remaining)
+        elif mtype == "BATTERY_STATUS" and msg.battery_remaining >= 0:
+            self.battery_pct = float(msg.battery_remaining)
+        elif mtype == "MISSION_CURRENT":
+            self.mission_seq = int(msg.seq)
+            total = getattr(msg, "total", 0)
+            if total and total != 65535:
+                self.mission_count = int(total)
+        elif mtype == "MISSION_ITEM_REACHED":
+            self.mission_reached = int(msg.seq)
+            self.n_mission_reached += 1
+        elif mtype == "EXTENDED_SYS_STATE":
+            self.landed_state = int(msg.landed_state)
+        elif mtype == "STATUSTEXT":
+            self.statustexts.append((self.t_s, msg.severity, msg.text))
+            del self.statustexts[:-50]
+
+
+class FleetState:
+    """Every vehicle's mirror by sysid, on the fleet's sim time, with heartbeat loss on that clock.
+
+    A vehicle appears with its first HEARTBEAT (a ground station's, MAV_TYPE_GCS, is not one).
+    A vehicle without a HEARTBEAT for ``heartbeat_timeout_s`` of fleet time (while the others'
+    messages advance it) is lost until its next one. Sim time from the messages, so a replay of
+    the same messages sees the same losses."""
+
+    def __init__(self, frame: LocalFrame | None, heartbeat_timeout_s: float = HEARTBEAT_TIMEOUT_S):
+        self.frame = frame
+        self.heartbeat_timeout_s = heartbeat_timeout_s
+        self.views: dict[int, VehicleState] = {}
+        self.t_s = 0.0
+        self.lost: dict[int, float] = {}  # sysid -> fleet time its heartbeat was declared lost
+        self.heartbeat_t: dict[int, float] = {}  # sysid -> fleet time of its last HEARTBEAT
+        self.mission_ack_t: dict[int, float] = {}  # sysid -> fleet time of its last accepted mission upload
+
+    def apply(self, sysid: int, msg) -> VehicleState | None:
+        """Fold one message of vehicle ``sysid`` into its mirror; None if the vehicle is not known."""
+        view = self.views.get(sysid)
+        mtype = msg.get_type()
+        if view is None:
+            if mtype != "HEARTBEAT" or msg.type == mavlink.MAV_TYPE_GCS:
+                return None
+            view = self.views[sysid] = VehicleState(sysid=sysid, frame=self.frame)
+        view.apply(msg)
+        self.t_s = max(self.t_s, view.t_s)
+        if mtype == "MISSION_ACK" and msg.type == 0 and getattr(msg, "mission_type", 0) == 0:
+            self.mission_ack_t[sysid] = self.t_s
+        elif mtype == "HEARTBEAT":
+            self.heartbeat_t[sysid] = self.t_s
+        return view
+
+    def link_changes(self) -> list[tuple[int, str, float]]:
+        """``(sysid, "back" | "lost", since_t)`` since the last call: "back" when a lost vehicle's
+        HEARTBEAT came (since it was declared lost), "lost" when one timed out (since its last
+        HEARTBEAT)."""
+        out = []
+        for sysid in [s for s, t_lost in self.lost.items() if self.heartbeat_t[s] >= t_lost]:
+            out.append((sysid, "back", self.lost.pop(sysid)))
+        for sysid, t_hb in self.heartbeat_t.items():
+            if sysid not in self.lost and self.t_s - t_hb > self.heartbeat_timeout_s:
+                self.lost[sysid] = self.t_s
+                self.views[sysid].link_ok = False
+                out.append((sysid, "lost", t_hb))
+        return out
