@@ -142,7 +142,7 @@ class LinkActuator:
 
 
 class RecordingActuator:
-    """Collects intents instead of sending them (replays, tests)."""
+    """Collects intents instead of sending them (replays, tests), as they were given."""
 
     def __init__(self):
         self.calls: list[tuple] = []
@@ -154,10 +154,15 @@ class RecordingActuator:
         self.calls.append(("start_tanker", sysid, alt_m))
 
     def goto(self, sysid, e_m, n_m, alt_m):
-        self.calls.append(("goto", sysid, round(e_m, 3), round(n_m, 3), alt_m))
+        self.calls.append(("goto", sysid, float(e_m), float(n_m), alt_m))
 
     def fly_mission(self, sysid, items):
-        self.calls.append(("fly_mission", sysid, len(items)))
+        self.calls.append(("fly_mission", sysid, list(items)))
 
     def stage(self, sysid, e_m, n_m, alt_m):
-        self.calls.append(("stage", sysid, round(e_m, 3), round(n_m, 3), alt_m))
+        self.calls.append(("stage", sysid, float(e_m), float(n_m), alt_m))
+
+    def take(self) -> list[tuple]:
+        """The calls since the last take."""
+        out, self.calls = self.calls, []
+        return out

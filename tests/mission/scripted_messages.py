@@ -3,7 +3,8 @@
 Each builder encodes a message with the project dialect as the vehicle ``sysid`` would send it,
 packs it to wire bytes and parses it back: the object a test feeds is what the ground station's
 receiver would hand over (integer lat/lon in 1e-7 degrees, velocities in cm/s, text as sent).
-:class:`RecordingActuator` and :class:`Bus` record what the machines do.
+:class:`Bus` records what the machines publish (``mission.actuator.RecordingActuator`` what they command);
+``fallen_throw_m`` and ``bank_limited_radius_m`` are the by-hand references the tests check against.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from contracts.vehicle import CopterMode, PlaneMode
 from models.camera import measure
 from models.geo import LocalFrame
 
+G = 9.80665
 _CUSTOM_MODE_ENABLED = 1
 _ARMED = 128
 _HOME_AMSL_M = 584.0
@@ -79,33 +81,6 @@ class VehicleScript:
             angle_std_rad, r_std, u_std, theta_std_rad))
 
 
-class RecordingActuator:
-    """The machines' commands, as they were given (no rounding)."""
-
-    def __init__(self):
-        self.calls: list[tuple] = []
-
-    def start_scout(self, sysid, alt_m):
-        self.calls.append(("start_scout", sysid, alt_m))
-
-    def start_tanker(self, sysid, alt_m):
-        self.calls.append(("start_tanker", sysid, alt_m))
-
-    def goto(self, sysid, e_m, n_m, alt_m):
-        self.calls.append(("goto", sysid, float(e_m), float(n_m), alt_m))
-
-    def stage(self, sysid, e_m, n_m, alt_m):
-        self.calls.append(("stage", sysid, float(e_m), float(n_m), alt_m))
-
-    def fly_mission(self, sysid, items):
-        self.calls.append(("fly_mission", sysid, list(items)))
-
-    def take(self) -> list[tuple]:
-        """The calls since the last take."""
-        out, self.calls = self.calls, []
-        return out
-
-
 class Bus:
     """The sink: every (key, payload) published."""
 
@@ -117,3 +92,20 @@ class Bus:
 
     def on(self, key: str) -> list[dict]:
         return [p for k, p in self.sent if k == key]
+
+
+def fallen_throw_m(v0: float, h: float, tau: float = 1.2, dt: float = 1e-4) -> float:
+    """Retardant released at ``v0`` from ``h``: vacuum fall, horizontal speed decaying with tau, stepped."""
+    x = z = vz = 0.0
+    vx = v0
+    while z < h:
+        x += vx * dt
+        vx -= vx / tau * dt
+        vz += G * dt
+        z += vz * dt
+    return x
+
+
+def bank_limited_radius_m(tankers) -> float:
+    """The coordinated level turn at cruise and the bank limit, ``v^2 / (g tan(bank))``."""
+    return tankers.cruise_speed_m_s ** 2 / (G * math.tan(math.radians(tankers.bank_max_deg)))

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from scripted_messages import VehicleScript
+from scripted_messages import VehicleScript, bank_limited_radius_m, fallen_throw_m
 
 from contracts.scenario import load_scenario
 from contracts.vehicle import DROP_SERVO_CHANNEL, MAV_CMD_DO_SET_SERVO, MAV_CMD_NAV_WAYPOINT
@@ -15,24 +15,6 @@ from mission.drop_geometry import loiter_lap_s, release_estimate, sortie_mission
 from mission.vehicle_state import VehicleState
 from models.geo import LocalFrame
 from planner.types import DropPoint
-
-G = 9.80665
-
-
-def fallen_throw_m(v0: float, h: float, tau: float = 1.2, dt: float = 1e-4) -> float:
-    """Retardant released at ``v0`` from ``h``: vacuum fall, horizontal speed decaying with tau, stepped."""
-    x = z = vz = 0.0
-    vx = v0
-    while z < h:
-        x += vx * dt
-        vx -= vx / tau * dt
-        vz += G * dt
-        z += vz * dt
-    return x
-
-
-def bank_limited_radius_m(tankers) -> float:
-    return tankers.cruise_speed_m_s ** 2 / (G * math.tan(math.radians(tankers.bank_max_deg)))
 
 
 def test_turn_radius_and_loiter_lap_are_the_coordinated_turn():

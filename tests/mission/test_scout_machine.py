@@ -13,11 +13,12 @@ import math
 
 import numpy as np
 import pytest
-from scripted_messages import Bus, RecordingActuator, VehicleScript
+from scripted_messages import Bus, VehicleScript, bank_limited_radius_m
 
 from contracts import topics
 from contracts.scenario import load_scenario
 from contracts.vehicle import PlaneMode
+from mission.actuator import RecordingActuator
 from mission.drop_geometry import staging_point
 from mission.mission_loop import MissionLoop
 from mission.sweep import SweepPlan
@@ -158,9 +159,9 @@ def test_scout_explores_exploits_observes_dispatches_watches_and_decides_again()
 
     # the scout watches until the task is over; its deadline is the T_UB, a margin and one loiter lap
     st = m.scout_task()
-    r = 60.0 ** 2 / (9.80665 * math.tan(math.radians(40.0)))
+    r = bank_limited_radius_m(SC.tankers)
     assert st.phase == "watch" and st.task_id == task.task_id
-    assert st.deadline_t == pytest.approx(dispatch["t"] + T_UB + 60.0 + 2 * math.pi * r / 60.0)
+    assert st.deadline_t == pytest.approx(dispatch["t"] + T_UB + 60.0 + 2 * math.pi * r / SC.tankers.cruise_speed_m_s)
     m.feed(TID, m.tanker.mission_ack())
     m.tick(sees_fire=True, tanker_mode=PlaneMode.AUTO)
     m.feed(TID, m.tanker.mission_current(1))

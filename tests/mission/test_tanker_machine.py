@@ -12,11 +12,12 @@ import math
 
 import numpy as np
 import pytest
-from scripted_messages import Bus, RecordingActuator, VehicleScript
+from scripted_messages import Bus, VehicleScript, bank_limited_radius_m, fallen_throw_m
 
 from contracts import topics
 from contracts.scenario import load_scenario
 from contracts.vehicle import MAV_CMD_DO_SET_SERVO, PlaneMode
+from mission.actuator import RecordingActuator
 from mission.drop_geometry import staging_point
 from mission.stats import MissionStats
 from mission.tankers import UPLOAD_TIMEOUT_S, TankerMachine
@@ -27,19 +28,6 @@ from planner.types import DropPoint, WaypointPlan
 SC = load_scenario("test")
 FRAME = LocalFrame.from_site(SC.site)
 TID, OTHER = 2, 1
-G = 9.80665
-
-
-def fallen_throw_m(v0: float, h: float, tau: float = 1.2, dt: float = 1e-4) -> float:
-    """How far retardant released at ``v0`` from ``h`` flies on (vacuum fall, drag tau), stepped."""
-    x = z = vz = 0.0
-    vx = v0
-    while z < h:
-        x += vx * dt
-        vx -= vx / tau * dt
-        vz += G * dt
-        z += vz * dt
-    return x
 
 
 def plan_of(*points, t_ub_s=300.0) -> WaypointPlan:
@@ -89,7 +77,7 @@ def test_start_stages_the_tanker_and_it_is_free_only_near_its_staging_point():
     rig = Rig().started()
     assert rig.act.take() == [("start_tanker", TID, 120.0), ("stage", TID, *rig.staging, 120.0)]
     assert rig.machine.free() == [TID]
-    r = 60.0 ** 2 / (G * math.tan(math.radians(40.0)))  # bank-limited turn radius at cruise
+    r = bank_limited_radius_m(SC.tankers)
     e, n = rig.staging
     rig.feed(rig.tanker.position(2.0, e + 1.9 * r, n, 120.0))
     assert rig.machine.free() == [TID]
