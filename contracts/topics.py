@@ -45,7 +45,7 @@ TASK: t, tanker, task_id, status ("planned"|"uploaded"|"flying"|"drop"|"done"|"a
     for "done": service_time_s (dispatch -> last release)
 LINK (firefight/link): t, sysid, kind, status ("lost" | "back"), since_t (its last HEARTBEAT for "lost",
     the time it was declared lost for "back"); the core's view on sim time: no HEARTBEAT for
-    mission.core.HEARTBEAT_TIMEOUT_S while other vehicles' messages advance the clock.
+    mission.vehicle_state.HEARTBEAT_TIMEOUT_S while other vehicles' messages advance the clock.
 SUMMARY: t, scenario, policy, seed, time_to_find_all_s, time_to_extinguish_all_s, discounted_reward,
     sorties, drops, t_ub_coverage, drop_accuracy, decision_latency_p50_ms, decision_latency_p99_ms,
     fires_total, fires_out, finished (bool), reason,
