@@ -105,7 +105,9 @@ def test_ctrl_c_stops_the_sitl_child_and_leaves_a_complete_log(tmp_path, tcp_por
         if "1:GUIDED" in line or "1:LOITER" in line:
             break
     p.send_signal(signal.SIGINT)
-    out, err = p.communicate(timeout=30)
+    # The claim is a clean stop with a complete log, not its speed: under a loaded 2-core machine
+    # the shutdown (SITL child, Zenoh, MCAP close) once took over 30 s.
+    out, err = p.communicate(timeout=90)
     assert p.returncode == 130, err
     assert "Traceback" not in err and "interrupted" in out
     (run_dir,) = tmp_path.iterdir()
