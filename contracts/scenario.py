@@ -173,6 +173,11 @@ class MissionConfig:
     steiner_delta_m: float = _f(20.0, 0.0, 1e5, doc="close-enough radius of CE-TSP zones")
     gamma_per_s: float = _f(0.999, 0.0, 1.0, doc="reward discount per second")
     max_sim_time_s: float = _f(7200.0, 1.0, 1e8, doc="an episode/mission stops here")
+    reachable_rule: str = _f("off", choices=("off", "leg", "step"),
+                             doc="paper Sec. V-B: a further waypoint only inside the reachable polygon (Eq. 18) "
+                                 "of the tanker at the previous one; off / leg (dt = the leg's flight time) / "
+                                 "step (dt = reachable_dt_s); see docs/PLANNER.md")
+    reachable_dt_s: float = _f(10.0, 0.01, 1e5, doc="the polygon's window dt for reachable_rule = step")
 
 
 @dataclass(frozen=True)

@@ -31,7 +31,7 @@ __all__ = [
 ]
 
 #: Why a waypoint list stopped growing (``None``: not cut, e.g. a list of zero candidates).
-CUT_REASONS = (None, "teb", "battery", "capacity", "escape", "no_bound", "exhausted")
+CUT_REASONS = (None, "teb", "battery", "capacity", "escape", "no_bound", "exhausted", "reachable")
 
 
 @runtime_checkable
@@ -214,6 +214,11 @@ class PlannerConfig:
     point (a fixed-wing autopilot needs it to be on the line at the release). Every leg is then
     a Dubins path to the run-in's start with the planned heading as a fixed final heading, plus
     the run-in; 0 = the paper's legs (Dubins to the point itself).
+    ``reachable_rule``: the paper's scanning rule (Sec. V-B, Eq. 18) on top of TEB: a further
+    point is admitted only inside the reachable polygon of the tanker at the point before it
+    (``planner.scanning.first_unreachable``; cut reason ``"reachable"``). ``"off"`` (default:
+    no check), ``"leg"`` (window dt = that leg's chord over the planning speed) or ``"step"``
+    (dt = ``reachable_dt_s``).
     """
 
     alpha: float = 0.05
@@ -228,6 +233,8 @@ class PlannerConfig:
     reserve_return: bool = True
     max_points: int | None = None
     run_in_m: float = 0.0
+    reachable_rule: str = "off"
+    reachable_dt_s: float = 10.0
 
     def __post_init__(self):
         if not 0.0 < self.alpha < 1.0:
@@ -244,6 +251,10 @@ class PlannerConfig:
             raise ValueError("fov_width_m and scout_speed_m_s must be > 0")
         if not (math.isfinite(self.run_in_m) and self.run_in_m >= 0):
             raise ValueError(f"run_in_m = {self.run_in_m} must be finite and >= 0")
+        if self.reachable_rule not in ("off", "leg", "step"):
+            raise ValueError(f"reachable_rule = {self.reachable_rule!r} must be 'off', 'leg' or 'step'")
+        if not (math.isfinite(self.reachable_dt_s) and self.reachable_dt_s > 0):
+            raise ValueError(f"reachable_dt_s = {self.reachable_dt_s} must be finite and > 0")
 
     @property
     def teb_threshold(self) -> float:
@@ -252,8 +263,9 @@ class PlannerConfig:
 
     @classmethod
     def from_scenario(cls, scenario, **overrides) -> PlannerConfig:
-        """From ``[mission]``, ``[scouts]`` (FOV = camera footprint width at altitude, speed) and
-        ``[tankers] run_in_m`` (0 when the scenario has none).
+        """From ``[mission]`` (including ``reachable_rule`` / ``reachable_dt_s``), ``[scouts]``
+        (FOV = camera footprint width at altitude, speed) and ``[tankers] run_in_m`` (0 when the
+        scenario has none).
 
         The trace threshold puts the drop radius into angle units for an overhead scout and
         adds the trace of the measurement noise: ``(r / alt)^2 + sum(Gamma)``, so a track whose
@@ -265,7 +277,9 @@ class PlannerConfig:
         kw = dict(alpha=m.alpha, teb_mode=m.teb_mode, teb_radius_m=m.teb_radius_m,
                   teb_trace_threshold=(m.teb_radius_m / sc.altitude_m) ** 2 + gamma,
                   steiner_delta_m=m.steiner_delta_m, fov_width_m=fov, scout_speed_m_s=sc.max_speed_m_s,
-                  run_in_m=float(getattr(scenario.tankers, "run_in_m", 0.0)))
+                  run_in_m=float(getattr(scenario.tankers, "run_in_m", 0.0)),
+                  reachable_rule=getattr(m, "reachable_rule", "off"),
+                  reachable_dt_s=float(getattr(m, "reachable_dt_s", 10.0)))
         kw.update(overrides)
         return cls(**kw)
 

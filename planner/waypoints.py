@@ -8,7 +8,9 @@ fire's zone (or the zone nearest the tanker), and grows the list by nearest inse
 * TEB <= 1 for every point at its arrival bound (insertion can delay earlier points) else ``"teb"``,
 * Case 3: T_UB of every prefix c is at most its escape time T_max^c (Eq. 28-29) else ``"escape"``,
 * the battery covers the list (and the way home with ``reserve_return``)  else ``"battery"``,
-* a retardant load is left for the point  else ``"capacity"``;
+* a retardant load is left for the point  else ``"capacity"``,
+* with ``config.reachable_rule`` on (default off): every point after the first lies inside the
+  reachable polygon (Eq. 18) of the tanker at the point before it  else ``"reachable"``;
 
 it stops with ``"exhausted"`` when every zone is in. The first failing candidate is dropped
 and the list is cut there (the paper: "until the first time the TEB check fails").
@@ -29,6 +31,7 @@ import numpy as np
 
 from planner import bounds
 from planner.dubins import dubins_length, dubins_to_point
+from planner.scanning import first_unreachable
 from planner.teb import zone_teb
 from planner.types import DropPoint, PlannerConfig, TankerState, WaypointPlan
 from planner.zones import steiner_zones, tour_order
@@ -344,6 +347,13 @@ def _finite_targets(targets):
     return good, tuple(skipped)
 
 
+def _unreachable(prob: _Problem, aims) -> bool:
+    """The paper's scanning rule on the aims the tanker is sent to (``planner.scanning``)."""
+    tk, cfg = prob.tanker, prob.cfg
+    return first_unreachable(tk.position_m, tk.heading_rad, aims, tk.v_min_m_s, tk.v_max_m_s, tk.omega_max_rad_s,
+                             prob.v, cfg.reachable_rule, cfg.reachable_dt_s) is not None
+
+
 def build_waypoint_list(targets, tanker: TankerState, *, now_s: float = 0.0, config: PlannerConfig | None = None,
                         first_id: int | None = None) -> WaypointPlan:
     """Build one tanker's waypoint list from the tracks (see the module docstring).
@@ -378,6 +388,8 @@ def build_waypoint_list(targets, tanker: TankerState, *, now_s: float = 0.0, con
             sub = tour_order(start, prob.centres[trial], fixed_first=prob.fixed_first)
             trial = [trial[i] for i in sub]
         reason, got = prob.evaluate(trial)
+        if reason is None and cfg.reachable_rule != "off" and len(trial) >= 2 and _unreachable(prob, got[5]):
+            reason = "reachable"  # checked after TEB: this cut is the polygon's alone
         if reason is not None:
             return _plan(prob, route, pieces, reason)
         route, pieces = trial, got

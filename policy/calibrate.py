@@ -27,7 +27,7 @@ from .discrete_event import EnvConfig, FirefightCore
 from .evaluate import EVAL_SEED_BASE, evaluate
 from .rollout import run_policy_episode
 
-__all__ = ["CANDIDATES", "criteria", "service_share", "main"]
+__all__ = ["CANDIDATES", "criteria", "service_share", "plan_cuts", "main"]
 
 _SLOW_TANKER = {"tankers.cruise_speed_m_s": 30.0, "tankers.v_min_m_s": 20.0, "tankers.v_max_m_s": 40.0}
 _FAST_SCOUT = {"scouts.cruise_speed_m_s": 20.0, "scouts.max_speed_m_s": 24.0}
@@ -65,6 +65,25 @@ def service_share(scenario, trials: int, seed: int, env: EnvConfig | None = None
     return {"share": float(np.median((wait + tub) / cyc)), "n": len(rows), "t_ub_median_s": float(np.median(tub)),
             "wait_median_s": float(np.median(wait)), "travel_median_s": float(np.median([r["travel_s"] for r in rows])),
             "cycle_median_s": float(np.median(cyc))}
+
+
+def plan_cuts(scenario, spec: str, trials: int, seed: int, env: EnvConfig | None = None) -> dict:
+    """Why the dispatched waypoint lists of ``spec`` on ``trials`` evaluation worlds stopped
+    growing (the planner's ``cut_reason``, counted over the lists a tanker flew), the same
+    episodes as ``policy.evaluate`` (world seeds and policy RNG streams)."""
+    core = FirefightCore(scenario, env)
+    pol = load_policy(spec, scenario)
+    rows = []
+    for k in range(trials):
+        run_policy_episode(core, EVAL_SEED_BASE + 1000 * seed + k, pol, np.random.default_rng([seed, k, 99]))
+        rows += [p for p in core.plan_log if p.get("t_ub_s") is not None]
+    cuts: dict[str, int] = {}
+    for r in rows:
+        cuts[str(r.get("cut"))] = cuts.get(str(r.get("cut")), 0) + 1
+    n = len(rows)
+    return {"lists": n, "cut": cuts, "share_reachable": cuts.get("reachable", 0) / n if n else 0.0,
+            "share_multi_point": sum(r["n_points"] >= 2 for r in rows) / n if n else 0.0,
+            "mean_points": float(np.mean([r["n_points"] for r in rows])) if n else 0.0}
 
 
 def criteria(res: dict, share: dict) -> dict:

@@ -469,7 +469,8 @@ class FirefightCore:
             self.tankers[k] = self._at_staging(k, t_end, last.e_m, last.n_m, last.heading_rad, loads, tk.launched_at)
         t_ub = float(plan.t_ub_s) if plan.t_ub_s is not None else t_end - t
         t0, travel = self._exploit_start[i]
-        self.plan_log.append({"t_s": t, "t_ub_s": t_ub, "n_points": len(pts), "flown_s": t_end - t,
+        self.plan_log.append({"t_s": t, "t_ub_s": t_ub, "n_points": len(pts), "cut": plan.cut_reason,
+                              "flown_s": t_end - t,
                               "travel_s": travel, "observe_s": self.team.observe_time_s,
                               "wait_s": max(t - t0 - travel - self.team.observe_time_s, 0.0)})
         if self.cfg.during_service == "explore":

@@ -350,6 +350,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="where sweep training runs (checkpoints, metrics) go")
     ap.add_argument("--quiet", action="store_true")
     add_env_arguments(ap)
+    ap.add_argument("--set", action="append", default=[], metavar="TABLE.FIELD=VALUE",
+                    help="scenario override, e.g. mission.reachable_rule=leg (repeatable; as policy.train)")
     add_cli_args(ap)
     args = ap.parse_args(argv)
     cmd = "python -m policy.evaluate " + " ".join(sys.argv[1:] if argv is None else argv)
@@ -357,9 +359,9 @@ def main(argv: list[str] | None = None) -> int:
         print("error: --trials must be at least 2 (the statistics need it)", file=sys.stderr)
         return 2
     try:
-        sc = load_scenario(args.scenario)
+        sc = load_scenario(args.scenario, **_overrides(args.set))
         executor = make_executor(args.workers, args.ray_address)
-    except (ScenarioError, ParallelError) as exc:
+    except (ScenarioError, ParallelError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     try:
@@ -388,6 +390,12 @@ def main(argv: list[str] | None = None) -> int:
         executor.close()
     print(f"report: {path}")
     return 0
+
+
+def _overrides(items: list[str]) -> dict:
+    from .train import parse_overrides  # one parser for both CLIs
+
+    return parse_overrides(items)
 
 
 def _finite(o):
