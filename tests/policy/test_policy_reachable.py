@@ -30,3 +30,10 @@ def test_evaluate_passes_scenario_overrides(tmp_path):
     bad = evaluate_main(["--scenario", "test", "--trials", "2", "--policies", "myopic", "--set",
                          "mission.reachable_rule=always", "--report", str(tmp_path / "b"), "--quiet"])
     assert bad == 2
+
+
+def test_the_ground_station_reads_the_same_option():
+    from mission.planning import PlannerBridge
+
+    sc = load_scenario("test", **{"mission.reachable_rule": "leg"})
+    assert PlannerBridge(sc).config == FirefightCore(sc).pcfg and PlannerBridge(sc).config.reachable_rule == "leg"
