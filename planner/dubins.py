@@ -15,7 +15,7 @@ import numba
 import numpy as np
 
 __all__ = ["DubinsPath", "dubins_shortest", "dubins_length", "dubins_to_point", "sample_path", "WORDS",
-           "dubins_lengths", "dubins_to_points"]
+           "dubins_lengths", "dubins_to_points", "dubins_length_nb", "dubins_to_point_nb"]
 
 TWO_PI = 2.0 * math.pi
 WORDS = ("LSL", "RSR", "LSR", "RSL", "RLR", "LRL")
@@ -221,89 +221,103 @@ def _p2_s(x):
 
 
 @numba.njit(cache=True)
-def _lengths_kernel(x0, y0, h0, x1, y1, h1, r):
-    """The six Dubins words of :func:`_words` per pose pair, in one compiled loop."""
-    out = np.empty(x0.size)
+def dubins_length_nb(x0, y0, h0, x1, y1, h1, r):
+    """Compiled scalar :func:`dubins_length` (the six words of :func:`_words`), for kernels elsewhere
+    (``policy.durations``); :func:`dubins_lengths` loops over it."""
     half_pi = math.pi / 2.0
+    dx, dy = x1 - x0, y1 - y0
+    d = math.hypot(dx, dy) / r
+    th = math.atan2(dy, dx) if d > 0 else 0.0
+    alpha = _mod_s((half_pi - h0) - th)
+    beta = _mod_s((half_pi - h1) - th)
+    sa, sb, ca, cb = math.sin(alpha), math.sin(beta), math.cos(alpha), math.cos(beta)
+    cab = math.cos(alpha - beta)
+    best = math.inf
+    p2 = _p2_s(2.0 + d * d - 2.0 * cab + 2.0 * d * (sa - sb))  # LSL
+    if p2 >= 0.0:
+        t = math.atan2(cb - ca, d + sa - sb)
+        s = _arc_s(t - alpha) + math.sqrt(p2) + _arc_s(beta - t)
+        best = min(best, s)
+    p2 = _p2_s(2.0 + d * d - 2.0 * cab + 2.0 * d * (sb - sa))  # RSR
+    if p2 >= 0.0:
+        t = math.atan2(ca - cb, d - sa + sb)
+        s = _arc_s(alpha - t) + math.sqrt(p2) + _arc_s(t - beta)
+        best = min(best, s)
+    p2 = _p2_s(-2.0 + d * d + 2.0 * cab + 2.0 * d * (sa + sb))  # LSR
+    if p2 >= 0.0:
+        p = math.sqrt(p2)
+        t = math.atan2(-ca - cb, d + sa + sb) - math.atan2(-2.0, p)
+        s = _arc_s(t - alpha) + p + _arc_s(t - beta)
+        best = min(best, s)
+    p2 = _p2_s(d * d - 2.0 + 2.0 * cab - 2.0 * d * (sa + sb))  # RSL
+    if p2 >= 0.0:
+        p = math.sqrt(p2)
+        t = math.atan2(ca + cb, d - sa - sb) - math.atan2(2.0, p)
+        s = _arc_s(alpha - t) + p + _arc_s(beta - t)
+        best = min(best, s)
+    tmp = (6.0 - d * d + 2.0 * cab + 2.0 * d * (sa - sb)) / 8.0  # RLR
+    if abs(tmp) <= 1.0 + 1e-12:
+        p = _mod_s(TWO_PI - math.acos(min(max(tmp, -1.0), 1.0)))
+        t = _arc_s(alpha - math.atan2(ca - cb, d - sa + sb) + p / 2.0)
+        s = t + p + _arc_s(alpha - beta - t + p)
+        best = min(best, s)
+    tmp = (6.0 - d * d + 2.0 * cab + 2.0 * d * (sb - sa)) / 8.0  # LRL
+    if abs(tmp) <= 1.0 + 1e-12:
+        p = _mod_s(TWO_PI - math.acos(min(max(tmp, -1.0), 1.0)))
+        t = _arc_s(-alpha + math.atan2(-ca + cb, d + sa - sb) + p / 2.0)
+        s = t + p + _arc_s(beta - alpha - t + p)
+        best = min(best, s)
+    return r * best
+
+
+@numba.njit(cache=True)
+def dubins_to_point_nb(x, y, h, px, py, r):
+    """Compiled scalar :func:`dubins_to_point` (its CS and CC candidates): ``(length_m, arrival_heading_rad)``,
+    for kernels elsewhere (``policy.durations``); :func:`dubins_to_points` loops over it."""
+    half_pi = math.pi / 2.0
+    yaw = half_pi - h
+    b, hd = math.inf, h
+    for side in (1.0, -1.0):
+        cx, cy = x - side * r * math.sin(yaw), y + side * r * math.cos(yaw)
+        psi0 = math.atan2(y - cy, x - cx)
+        rq = math.hypot(px - cx, py - cy)
+        if rq >= r:  # CS
+            psi_t = math.atan2(py - cy, px - cx) - side * math.acos(r / rq)
+            length = r * _arc_s(side * (psi_t - psi0)) + math.sqrt(max(rq * rq - r * r, 0.0))
+            if length < b:
+                b, hd = length, _mod_s(half_pi - (psi_t + side * half_pi))
+        if r <= rq <= 3.0 * r and rq > 0:  # CC
+            a = (3.0 * r * r + rq * rq) / (2.0 * rq)
+            hh = math.sqrt(max(4.0 * r * r - a * a, 0.0))
+            ux, uy = (px - cx) / rq, (py - cy) / rq
+            for sgn in (1.0, -1.0):
+                c2x, c2y = cx + a * ux - sgn * hh * uy, cy + a * uy + sgn * hh * ux
+                mx, my = (cx + c2x) / 2.0, (cy + c2y) / 2.0
+                arc1 = _arc_s(side * (math.atan2(my - cy, mx - cx) - psi0))
+                psi_p = math.atan2(py - c2y, px - c2x)
+                arc2 = _arc_s(-side * (psi_p - math.atan2(my - c2y, mx - c2x)))
+                length = r * (arc1 + arc2)
+                if length < b:
+                    b, hd = length, _mod_s(half_pi - (psi_p - side * half_pi))
+    return b, hd
+
+
+@numba.njit(cache=True)
+def _lengths_kernel(x0, y0, h0, x1, y1, h1, r):
+    """:func:`dubins_length_nb` per pose pair, in one compiled loop."""
+    out = np.empty(x0.size)
     for i in range(x0.size):
-        dx, dy = x1[i] - x0[i], y1[i] - y0[i]
-        d = math.hypot(dx, dy) / r
-        th = math.atan2(dy, dx) if d > 0 else 0.0
-        alpha = _mod_s((half_pi - h0[i]) - th)
-        beta = _mod_s((half_pi - h1[i]) - th)
-        sa, sb, ca, cb = math.sin(alpha), math.sin(beta), math.cos(alpha), math.cos(beta)
-        cab = math.cos(alpha - beta)
-        best = math.inf
-        p2 = _p2_s(2.0 + d * d - 2.0 * cab + 2.0 * d * (sa - sb))  # LSL
-        if p2 >= 0.0:
-            t = math.atan2(cb - ca, d + sa - sb)
-            s = _arc_s(t - alpha) + math.sqrt(p2) + _arc_s(beta - t)
-            best = min(best, s)
-        p2 = _p2_s(2.0 + d * d - 2.0 * cab + 2.0 * d * (sb - sa))  # RSR
-        if p2 >= 0.0:
-            t = math.atan2(ca - cb, d - sa + sb)
-            s = _arc_s(alpha - t) + math.sqrt(p2) + _arc_s(t - beta)
-            best = min(best, s)
-        p2 = _p2_s(-2.0 + d * d + 2.0 * cab + 2.0 * d * (sa + sb))  # LSR
-        if p2 >= 0.0:
-            p = math.sqrt(p2)
-            t = math.atan2(-ca - cb, d + sa + sb) - math.atan2(-2.0, p)
-            s = _arc_s(t - alpha) + p + _arc_s(t - beta)
-            best = min(best, s)
-        p2 = _p2_s(d * d - 2.0 + 2.0 * cab - 2.0 * d * (sa + sb))  # RSL
-        if p2 >= 0.0:
-            p = math.sqrt(p2)
-            t = math.atan2(ca + cb, d - sa - sb) - math.atan2(2.0, p)
-            s = _arc_s(alpha - t) + p + _arc_s(beta - t)
-            best = min(best, s)
-        tmp = (6.0 - d * d + 2.0 * cab + 2.0 * d * (sa - sb)) / 8.0  # RLR
-        if abs(tmp) <= 1.0 + 1e-12:
-            p = _mod_s(TWO_PI - math.acos(min(max(tmp, -1.0), 1.0)))
-            t = _arc_s(alpha - math.atan2(ca - cb, d - sa + sb) + p / 2.0)
-            s = t + p + _arc_s(alpha - beta - t + p)
-            best = min(best, s)
-        tmp = (6.0 - d * d + 2.0 * cab + 2.0 * d * (sb - sa)) / 8.0  # LRL
-        if abs(tmp) <= 1.0 + 1e-12:
-            p = _mod_s(TWO_PI - math.acos(min(max(tmp, -1.0), 1.0)))
-            t = _arc_s(-alpha + math.atan2(-ca + cb, d + sa - sb) + p / 2.0)
-            s = t + p + _arc_s(beta - alpha - t + p)
-            best = min(best, s)
-        out[i] = r * best
+        out[i] = dubins_length_nb(x0[i], y0[i], h0[i], x1[i], y1[i], h1[i], r)
     return out
 
 
 @numba.njit(cache=True)
 def _to_points_kernel(x, y, h, px, py, r):
-    """:func:`dubins_to_point`'s CS and CC candidates per start pose and point, in one compiled loop."""
+    """:func:`dubins_to_point_nb` per start pose and point, in one compiled loop."""
     n = x.size
     best, head = np.empty(n), np.empty(n)
-    half_pi = math.pi / 2.0
     for i in range(n):
-        yaw = half_pi - h[i]
-        b, hd = math.inf, h[i]
-        for side in (1.0, -1.0):
-            cx, cy = x[i] - side * r * math.sin(yaw), y[i] + side * r * math.cos(yaw)
-            psi0 = math.atan2(y[i] - cy, x[i] - cx)
-            rq = math.hypot(px[i] - cx, py[i] - cy)
-            if rq >= r:  # CS
-                psi_t = math.atan2(py[i] - cy, px[i] - cx) - side * math.acos(r / rq)
-                length = r * _arc_s(side * (psi_t - psi0)) + math.sqrt(max(rq * rq - r * r, 0.0))
-                if length < b:
-                    b, hd = length, _mod_s(half_pi - (psi_t + side * half_pi))
-            if r <= rq <= 3.0 * r and rq > 0:  # CC
-                a = (3.0 * r * r + rq * rq) / (2.0 * rq)
-                hh = math.sqrt(max(4.0 * r * r - a * a, 0.0))
-                ux, uy = (px[i] - cx) / rq, (py[i] - cy) / rq
-                for sgn in (1.0, -1.0):
-                    c2x, c2y = cx + a * ux - sgn * hh * uy, cy + a * uy + sgn * hh * ux
-                    mx, my = (cx + c2x) / 2.0, (cy + c2y) / 2.0
-                    arc1 = _arc_s(side * (math.atan2(my - cy, mx - cx) - psi0))
-                    psi_p = math.atan2(py[i] - c2y, px[i] - c2x)
-                    arc2 = _arc_s(-side * (psi_p - math.atan2(my - c2y, mx - c2x)))
-                    length = r * (arc1 + arc2)
-                    if length < b:
-                        b, hd = length, _mod_s(half_pi - (psi_p - side * half_pi))
-        best[i], head[i] = b, hd
+        best[i], head[i] = dubins_to_point_nb(x[i], y[i], h[i], px[i], py[i], r)
     return best, head
 
 

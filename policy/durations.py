@@ -23,16 +23,18 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from scipy.stats import norm
 
 from planner.bounds import case2_bounds
-from planner.dubins import dubins_lengths, dubins_to_points
+from planner.dubins import dubins_length_nb, dubins_lengths, dubins_to_point_nb, dubins_to_points
 from planner.types import PlannerConfig
 from planner.waypoints import free_leg, leg_length
 
 __all__ = ["TeamModel", "service_time_bound", "service_time_bounds", "case2_one_point_bounds", "choose_tanker",
-           "exploit_duration_estimate", "exploit_duration_estimates", "first_point_bounds", "planner_service_bounds"]
+           "exploit_duration_estimate", "exploit_duration_estimates", "first_point_bounds", "planner_service_bounds",
+           "planner_service_bounds_fast", "planner_constants"]
 
 
 @dataclass(frozen=True)
@@ -297,4 +299,131 @@ def planner_service_bounds(tankers, e_m, n_m, speed_m_s, speed_std_m_s, now_s, t
                                team.tanker_speed_m_s, team.tanker_radius_m, cfg, loads=tk.loads_left,
                                battery_left_s=tk.battery_left_s, home_m=home)
         best = np.minimum(best, b)
+    return best
+
+
+# ---------------------------------------------------------------------- compiled form
+# ``planner_service_bounds`` (above) is the readable reference. The prediction budget (issue 14:
+# <= 0.02 s per ~900-decision episode) does not allow numpy's per-operation overhead on ~20-60
+# candidates x 2 tankers, so the same operations, in the same order, run as one compiled loop over
+# all (tanker, candidate) pairs. tests/policy/test_policy_fast_bounds.py holds it bit-equal to
+# ``planner_service_bounds`` / ``first_point_bounds``; the rare candidate whose closed-form leg
+# does not cover the run-in (``free_leg``'s heading search, plain Python) is flagged by the kernel
+# and computed by ``first_point_bounds`` itself.
+
+
+def planner_constants(team: TeamModel) -> np.ndarray:
+    """The float constants of :func:`_service_bounds_kernel` (``team.planner`` must be set)."""
+    cfg = team.planner
+    return np.array([team.tanker_speed_m_s, team.tanker_radius_m, float(cfg.run_in_m), float(cfg.case),
+                     cfg.scout_speed_m_s, cfg.fov_width_m, 1.0 if cfg.reserve_return else 0.0,
+                     team.airbase_e_m, team.airbase_n_m, team.observed_speed_std_m_s,
+                     math.sqrt(-2.0 * math.log(cfg.alpha))], dtype=float)
+
+
+@numba.njit(cache=True, inline="always")
+def _spread_root_nb(t2, a, b):
+    """:func:`_spread_roots` on one element (same operations)."""
+    one_a = 1.0 - a
+    ab = a * b
+    disc = one_a * one_a - 4.0 * ab * t2
+    if not (a < 1.0 and disc >= 0.0):
+        return math.inf
+    if ab == 0.0:
+        return t2 / (one_a if one_a > 0 else 1.0)
+    return 2.0 * t2 / (one_a + math.sqrt(max(disc, 0.0)))
+
+
+@numba.njit(cache=True)
+def first_point_bound_nb(e, n, zeta, px, py, ph, delay, battery, pc):
+    """:func:`first_point_bounds` for one fire and one tanker with loads (``pc``: :func:`planner_constants`):
+    ``(bound_s, search)``; ``search``: the closed-form leg does not cover the run-in, the bound is not
+    computed here (``free_leg`` searches the heading)."""
+    v, r, run_in, case, vs, w = pc[0], pc[1], pc[2], pc[3], pc[4], pc[5]
+    base, head = dubins_to_point_nb(px, py, ph, e, n, r)
+    if run_in > 0.0:
+        length = dubins_length_nb(px, py, ph, e - run_in * math.sin(head), n - run_in * math.cos(head), head,
+                                  r) + run_in
+        if not (length <= base + 1e-6 * max(1.0, base)):
+            return math.inf, True
+    else:
+        length = dubins_length_nb(px, py, ph, e, n, head, r)
+    chord = math.hypot(e - px, n - py)
+    over = max(length - chord, 0.0)
+    arr = delay + length / v
+    if case != 1.0:
+        start = delay + over / v
+        chain = start + (chord + zeta * start) / (v - zeta) if v > zeta else math.inf
+        arr = max(chain, arr)
+    if case == 3.0:
+        arr = _spread_root_nb(arr, 2.0 * zeta / v, 2.0 * zeta / w)
+        t_max = _spread_root_nb(length / (vs / 2.0), 2.0 * zeta / vs, 2.0 * zeta / w)
+        if math.isinf(t_max) or arr > t_max:
+            arr = math.inf
+    need = arr - delay
+    if pc[6] != 0.0:  # reserve_return: the battery must also bring it home
+        chord_home = math.hypot(e - pc[7], n - pc[8])
+        if not math.isfinite(arr) or battery >= need + (chord_home + r * (1.0 + 4.0 * math.pi)) / v:
+            return arr, False
+        need = need + dubins_to_point_nb(e, n, head, pc[7], pc[8], r)[0] / v
+    return (arr if battery >= need else math.inf), False
+
+
+@numba.njit(cache=True)
+def _service_bounds_kernel(e, n, speed, speed_std, ready, tk, pc):
+    """:func:`planner_service_bounds` over all (tanker, fire) pairs; ``tk`` rows ``(e, n, heading,
+    free_at, loads, battery)``. Returns the best bound per fire and the (tanker, fire) pairs to search."""
+    nf, nt = e.size, tk.shape[0]
+    best = np.full(nf, math.inf)
+    search = np.zeros((nt, nf), dtype=np.bool_)
+    for j in range(nf):
+        std = min(speed_std[j], pc[9])
+        zeta = max(speed[j], 0.0) + pc[10] * max(std, 0.0)
+        for k in range(nt):
+            if tk[k, 4] <= 0:
+                continue
+            delay = max(tk[k, 3] - ready[j], 0.0)
+            b, s = first_point_bound_nb(e[j], n[j], zeta, tk[k, 0], tk[k, 1], tk[k, 2], delay, tk[k, 5], pc)
+            if s:
+                search[k, j] = True
+            else:
+                best[j] = min(best[j], b)
+    return best, search
+
+
+def tanker_rows(tankers) -> np.ndarray:
+    """``(e, n, heading, free_at, loads, battery)`` rows of ``TankerInfo`` with a pose, for the kernels."""
+    return np.array([(t.e_m, t.n_m, t.heading_rad, t.free_at_s, t.loads_left, t.battery_left_s) for t in tankers],
+                    dtype=float).reshape(-1, 6)
+
+
+def finish_searched(best: np.ndarray, search: np.ndarray, tankers, e_m, n_m, speed_m_s, speed_std_m_s, now_s,
+                    team: TeamModel) -> np.ndarray:
+    """Fill in the kernel's flagged (tanker, fire) pairs with :func:`first_point_bounds` itself (in place)."""
+    cfg = team.planner
+    home = (team.airbase_e_m, team.airbase_n_m)
+    for k in np.flatnonzero(search.any(axis=1)):
+        tk = tankers[k]
+        js = np.flatnonzero(search[k])
+        std = np.minimum(np.asarray(speed_std_m_s, dtype=float)[js], team.observed_speed_std_m_s)
+        zeta = _zeta_planner(np.asarray(speed_m_s, dtype=float)[js], std, cfg.alpha)
+        b = first_point_bounds(np.asarray(e_m, dtype=float)[js], np.asarray(n_m, dtype=float)[js], zeta,
+                               (tk.e_m, tk.n_m, tk.heading_rad),
+                               np.maximum(tk.free_at_s - np.asarray(now_s, dtype=float)[js], 0.0),
+                               team.tanker_speed_m_s, team.tanker_radius_m, cfg, loads=tk.loads_left,
+                               battery_left_s=tk.battery_left_s, home_m=home)
+        best[js] = np.minimum(best[js], b)
+    return best
+
+
+def planner_service_bounds_fast(tankers, e_m, n_m, speed_m_s, speed_std_m_s, now_s, team: TeamModel,
+                                pc: np.ndarray | None = None) -> np.ndarray:
+    """:func:`planner_service_bounds`, compiled (same numbers, bit for bit)."""
+    e_m, n_m = np.asarray(e_m, dtype=float), np.asarray(n_m, dtype=float)
+    sp, sd = np.asarray(speed_m_s, dtype=float), np.asarray(speed_std_m_s, dtype=float)
+    now = np.asarray(now_s, dtype=float)
+    pc = planner_constants(team) if pc is None else pc
+    best, search = _service_bounds_kernel(e_m, n_m, sp, sd, now, tanker_rows(tankers), pc)
+    if search.any():
+        finish_searched(best, search, tankers, e_m, n_m, sp, sd, now, team)
     return best

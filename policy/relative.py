@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from .durations import planner_service_bounds
+from .durations import planner_constants, planner_service_bounds_fast
 from .encoding import _FIRE_COLS, _GET, _INTENSITY_SCALE_KW_M, N_ACTION_FEATURES, MapSpec, ObservationInput, fire_arrays
 
 __all__ = ["ENCODER", "COARSE_TARGET_CELLS", "CoarseGrid", "relative_observation", "relative_action_rows",
@@ -168,6 +168,7 @@ class FastEncoderV2:
                                 team.z_alpha, team.airbase_e_m, team.airbase_n_m, team.reload_time_s], dtype=float)
         self.iconst = np.array([m.width_cells - 1, m.height_cells - 1, grid.pool, grid.gw, grid.gh, grid.ew,
                                 grid.n_abs, grid.n_ego], dtype=np.int64)
+        self.pconst = planner_constants(team) if team.planner is not None else None
 
     def __call__(self, inp: ObservationInput):
         n = len(inp.fires)
@@ -183,7 +184,8 @@ class FastEncoderV2:
             pe, pn = inp.scouts_e_n[inp.agent_index]
             travel = np.hypot(a[:, 0] - pe, a[:, 1] - pn) / self.team.scout_speed_m_s
             ready = float(inp.t_s) + travel + self.team.observe_time_s
-            serv = planner_service_bounds(inp.tankers, a[:, 0], a[:, 1], a[:, 5], a[:, 6], ready, self.team)
+            serv = planner_service_bounds_fast(inp.tankers, a[:, 0], a[:, 1], a[:, 5], a[:, 6], ready, self.team,
+                                               self.pconst)
             out[4][1:, 7] = (np.minimum(serv, 3600.0) / 100.0).astype(np.float32)
         return out
 
