@@ -111,7 +111,9 @@ class SartsaPolicy:
             inp = dataclasses.replace(inp, tankers=tuple(dataclasses.replace(tk, heading_rad=None)
                                                          for tk in inp.tankers))
         f = featurize_for(self.net, inp, self.team)
-        if len(f.obs_index) and int(f.obs_index.max()) >= self.net.n_obs:  # same cell count, other map shape
+        # every index is < the encoder's n_obs (policy.relative): look only when the net has fewer inputs
+        if (self.net._fast_encoder.n_obs > self.net.n_obs and len(f.obs_index)
+                and int(f.obs_index.max()) >= self.net.n_obs):  # same cell count, other map shape
             raise PolicyError(f"policy's {self.net.encoder} input has {self.net.n_obs} entries; this map needs more")
         return self._q.q_all(f.obs_index, f.obs_value, f.g, f.cells, f.f)
 

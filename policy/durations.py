@@ -370,60 +370,49 @@ def first_point_bound_nb(e, n, zeta, px, py, ph, delay, battery, pc):
 
 
 @numba.njit(cache=True)
+def planner_bound_nb(e, n, speed, speed_std, ready, tk, pc):
+    """:func:`planner_service_bounds` for one fire, ready for service at ``ready`` (``tk``:
+    :func:`tanker_rows`): ``(best bound, searched)``; ``searched``: some tanker's leg needs the
+    heading search, so the best bound is not complete (the caller computes this fire again)."""
+    zeta = max(speed, 0.0) + pc[10] * max(min(speed_std, pc[9]), 0.0)
+    best, searched = math.inf, False
+    for k in range(tk.shape[0]):
+        if tk[k, 3] <= 0:  # no load: no point (first_point_bounds' ``loads <= 0``)
+            continue
+        b, s = first_point_bound_nb(e, n, zeta, tk[k, 0], tk[k, 1], tk[k, 4], max(tk[k, 2] - ready, 0.0), tk[k, 5],
+                                    pc)
+        if s:
+            searched = True
+        else:
+            best = min(best, b)
+    return best, searched
+
+
+@numba.njit(cache=True)
 def _service_bounds_kernel(e, n, speed, speed_std, ready, tk, pc):
-    """:func:`planner_service_bounds` over all (tanker, fire) pairs; ``tk`` rows ``(e, n, heading,
-    free_at, loads, battery)``. Returns the best bound per fire and the (tanker, fire) pairs to search."""
-    nf, nt = e.size, tk.shape[0]
-    best = np.full(nf, math.inf)
-    search = np.zeros((nt, nf), dtype=np.bool_)
-    for j in range(nf):
-        std = min(speed_std[j], pc[9])
-        zeta = max(speed[j], 0.0) + pc[10] * max(std, 0.0)
-        for k in range(nt):
-            if tk[k, 4] <= 0:
-                continue
-            delay = max(tk[k, 3] - ready[j], 0.0)
-            b, s = first_point_bound_nb(e[j], n[j], zeta, tk[k, 0], tk[k, 1], tk[k, 2], delay, tk[k, 5], pc)
-            if s:
-                search[k, j] = True
-            else:
-                best[j] = min(best[j], b)
-    return best, search
+    """:func:`planner_bound_nb` per fire: the bounds and which fires need the heading search."""
+    best = np.empty(e.size)
+    searched = np.zeros(e.size, dtype=np.bool_)
+    for j in range(e.size):
+        best[j], searched[j] = planner_bound_nb(e[j], n[j], speed[j], speed_std[j], ready[j], tk, pc)
+    return best, searched
 
 
 def tanker_rows(tankers) -> np.ndarray:
-    """``(e, n, heading, free_at, loads, battery)`` rows of ``TankerInfo`` with a pose, for the kernels."""
-    return np.array([(t.e_m, t.n_m, t.heading_rad, t.free_at_s, t.loads_left, t.battery_left_s) for t in tankers],
+    """``(e, n, free_at, loads, heading, battery)`` rows of ``TankerInfo`` with a pose, for the kernels."""
+    return np.array([(t.e_m, t.n_m, t.free_at_s, t.loads_left, t.heading_rad, t.battery_left_s) for t in tankers],
                     dtype=float).reshape(-1, 6)
-
-
-def finish_searched(best: np.ndarray, search: np.ndarray, tankers, e_m, n_m, speed_m_s, speed_std_m_s, now_s,
-                    team: TeamModel) -> np.ndarray:
-    """Fill in the kernel's flagged (tanker, fire) pairs with :func:`first_point_bounds` itself (in place)."""
-    cfg = team.planner
-    home = (team.airbase_e_m, team.airbase_n_m)
-    for k in np.flatnonzero(search.any(axis=1)):
-        tk = tankers[k]
-        js = np.flatnonzero(search[k])
-        std = np.minimum(np.asarray(speed_std_m_s, dtype=float)[js], team.observed_speed_std_m_s)
-        zeta = _zeta_planner(np.asarray(speed_m_s, dtype=float)[js], std, cfg.alpha)
-        b = first_point_bounds(np.asarray(e_m, dtype=float)[js], np.asarray(n_m, dtype=float)[js], zeta,
-                               (tk.e_m, tk.n_m, tk.heading_rad),
-                               np.maximum(tk.free_at_s - np.asarray(now_s, dtype=float)[js], 0.0),
-                               team.tanker_speed_m_s, team.tanker_radius_m, cfg, loads=tk.loads_left,
-                               battery_left_s=tk.battery_left_s, home_m=home)
-        best[js] = np.minimum(best[js], b)
-    return best
 
 
 def planner_service_bounds_fast(tankers, e_m, n_m, speed_m_s, speed_std_m_s, now_s, team: TeamModel,
                                 pc: np.ndarray | None = None) -> np.ndarray:
-    """:func:`planner_service_bounds`, compiled (same numbers, bit for bit)."""
+    """:func:`planner_service_bounds`, compiled (same numbers, bit for bit; ``pc``: :func:`planner_constants`)."""
     e_m, n_m = np.asarray(e_m, dtype=float), np.asarray(n_m, dtype=float)
     sp, sd = np.asarray(speed_m_s, dtype=float), np.asarray(speed_std_m_s, dtype=float)
     now = np.asarray(now_s, dtype=float)
     pc = planner_constants(team) if pc is None else pc
-    best, search = _service_bounds_kernel(e_m, n_m, sp, sd, now, tanker_rows(tankers), pc)
-    if search.any():
-        finish_searched(best, search, tankers, e_m, n_m, sp, sd, now, team)
+    best, searched = _service_bounds_kernel(e_m, n_m, sp, sd, now, tanker_rows(tankers), pc)
+    if searched.any():  # rare: a tanker close to the fire; the reference handles these fires
+        js = np.flatnonzero(searched)
+        best[js] = planner_service_bounds(tankers, e_m[js], n_m[js], sp[js], sd[js], now[js], team)
     return best

@@ -25,12 +25,13 @@ from __future__ import annotations
 
 import itertools
 import math
+import operator
 from dataclasses import dataclass
 
 import numba
 import numpy as np
 
-from .durations import planner_constants, planner_service_bounds_fast
+from .durations import planner_bound_nb, planner_constants, planner_service_bounds_fast
 from .encoding import _FIRE_COLS, _GET, _INTENSITY_SCALE_KW_M, N_ACTION_FEATURES, MapSpec, ObservationInput, fire_arrays
 
 __all__ = ["ENCODER", "COARSE_TARGET_CELLS", "CoarseGrid", "relative_observation", "relative_action_rows",
@@ -169,25 +170,34 @@ class FastEncoderV2:
         self.iconst = np.array([m.width_cells - 1, m.height_cells - 1, grid.pool, grid.gw, grid.gh, grid.ew,
                                 grid.n_abs, grid.n_ego], dtype=np.int64)
         self.pconst = planner_constants(team) if team.planner is not None else None
+        self.n_obs = grid.n_obs  # every observation index is below this (coarse cells are clipped onto the map)
 
     def __call__(self, inp: ObservationInput):
         n = len(inp.fires)
         k = len(_FIRE_COLS)  # the kernel reads these columns by position
         a = np.fromiter(itertools.chain.from_iterable(map(_GET, inp.fires)), float, k * n).reshape(n, k)
-        sc = np.array(inp.scouts_e_n, dtype=float).reshape(-1, 2)
-        tk = np.array([(k.e_m, k.n_m, k.free_at_s, k.loads_left) for k in inp.tankers], dtype=float).reshape(-1, 4)
-        out = _encode_v2(a, sc, tk, inp.agent_index, float(inp.t_s), float(inp.explore_progress),
-                         self.fconst, self.iconst)
-        if n and inp.tankers and self.team.planner is not None and all(k.heading_rad is not None for k in inp.tankers):
-            # Tankers with a pose: the service column is the planner's first-point bound (issue 14),
-            # computed by the readable vectorised code (policy.durations), not by the kernel's copy.
+        sc = np.fromiter(itertools.chain.from_iterable(inp.scouts_e_n), float, 2 * len(inp.scouts_e_n)).reshape(-1, 2)
+        tankers = inp.tankers
+        # Tankers with a pose: the service column is the planner's first-point bound (issue 14),
+        # policy.durations.planner_bound_nb inside the kernel; else the point-mass Case-2 bound.
+        planner = self.pconst is not None and all(t.heading_rad is not None for t in tankers)
+        tk = np.fromiter(itertools.chain.from_iterable(map(_TK_GET if planner else _TK_GET_NO_POSE, tankers)), float,
+                         6 * len(tankers)).reshape(-1, 6)
+        *out, n_search = _encode_v2(a, sc, tk, inp.agent_index, float(inp.t_s), float(inp.explore_progress),
+                                    self.fconst, self.iconst, self.pconst if planner else _NO_PLANNER, planner)
+        if n_search:  # rare: a tanker's leg needs the heading search (plain Python); the whole column again
             pe, pn = inp.scouts_e_n[inp.agent_index]
             travel = np.hypot(a[:, 0] - pe, a[:, 1] - pn) / self.team.scout_speed_m_s
             ready = float(inp.t_s) + travel + self.team.observe_time_s
-            serv = planner_service_bounds_fast(inp.tankers, a[:, 0], a[:, 1], a[:, 5], a[:, 6], ready, self.team,
+            serv = planner_service_bounds_fast(tankers, a[:, 0], a[:, 1], a[:, 5], a[:, 6], ready, self.team,
                                                self.pconst)
             out[4][1:, 7] = (np.minimum(serv, 3600.0) / 100.0).astype(np.float32)
         return out
+
+
+_TK_GET = operator.attrgetter("e_m", "n_m", "free_at_s", "loads_left", "heading_rad", "battery_left_s")
+_TK_GET_NO_POSE = operator.attrgetter("e_m", "n_m", "free_at_s", "loads_left", "loads_left", "battery_left_s")
+_NO_PLANNER = np.zeros(11)  # (unused planner constants)
 
 
 def _coarse(x: float, y: float, cs: float, w1: int, h1: int, pool: int):
@@ -196,7 +206,7 @@ def _coarse(x: float, y: float, cs: float, w1: int, h1: int, pool: int):
     return int(ix) // pool, int(iy) // pool
 
 
-def _encode_v2_py(a, sc, tk, me, t, progress, fc, ic):
+def _encode_v2_py(a, sc, tk, me, t, progress, fc, ic, pc, planner):
     """Kernel of :class:`FastEncoderV2` (compiled with numba below; this plain function is the same code)."""
     cs, v_scout, t_obs, v_tk, z_alpha, base_e, base_n, reload_s = fc[0], fc[1], fc[2], fc[3], fc[4], fc[5], fc[6], fc[7]
     w1, h1, pool, gw, gh, ew, na, ne = ic[0], ic[1], ic[2], ic[3], ic[4], ic[5], ic[6], ic[7]
@@ -284,12 +294,16 @@ def _encode_v2_py(a, sc, tk, me, t, progress, fc, ic):
     f[0, 0] = 1.0
     f[0, 1] = progress
     pe, pn = sc[me, 0], sc[me, 1]
+    n_search = 0
     for j in range(nf):
         travel = math.hypot(a[j, 0] - pe, a[j, 1] - pn) / v_scout
         ready = t + travel + t_obs
         zeta = max(a[j, 5], 0.0) + z_alpha * max(a[j, 6], 0.0)
         best = math.inf  # compiled copy of durations.service_time_bounds (see the class docstring)
-        if v_tk > zeta:
+        if planner:  # durations.planner_service_bounds, compiled (the one compiled form, shared)
+            best, searched = planner_bound_nb(a[j, 0], a[j, 1], a[j, 5], a[j, 6], ready, tk, pc)
+            n_search += 1 if searched else 0
+        elif v_tk > zeta:
             for k in range(nt):
                 t0 = max(ready, tk[k, 2])
                 te, tn = tk[k, 0], tk[k, 1]
@@ -307,7 +321,7 @@ def _encode_v2_py(a, sc, tk, me, t, progress, fc, ic):
         f[r, 6] = a[j, 7]
         f[r, 7] = min(best, 3600.0) / 100.0
         f[r, 8] = 1.0 if a[j, 8] == me else 0.0
-    return idx[:m].copy(), val[:m].copy(), g, rows, f
+    return idx[:m].copy(), val[:m].copy(), g, rows, f, n_search
 
 
 _coarse = numba.njit(cache=True)(_coarse)

@@ -126,7 +126,7 @@ def featurize_reference(inp: ObservationInput, team: TeamModel, pool: int | None
 
 def featurize_for(net: FactoredQNet, inp: ObservationInput, team: TeamModel) -> Features:
     enc = getattr(net, "_fast_encoder", None)
-    if enc is None or enc.team is not team or enc.grid.map != inp.map:
+    if enc is None or enc.team is not team or (enc.grid.map is not inp.map and enc.grid.map != inp.map):
         enc = FastEncoderV2(CoarseGrid(inp.map, net.pool_cells), team)
         object.__setattr__(net, "_fast_encoder", enc)  # a plain attribute, not a sub-module or buffer
     return Features(*enc(inp))
