@@ -192,6 +192,7 @@ class FireWorld:
         self.terrain_id = self.seed % self.map.n_terrains
         self.t_s = 0.0
         self._spots: dict[int, _Spot] = {}
+        self._alive: dict[int, _Spot] = {}  # the live subset of _spots, in the same (id) order
         self._next_id = 0
         self._heap: list[tuple[float, int, int, int, int]] = []  # (t, kind, id, version, seq)
         self._seq = 0
@@ -243,6 +244,7 @@ class FireWorld:
             rng=np.random.default_rng([self.seed, _STREAM_SPOTTING, sid]),
         )
         self._spots[sid] = sp
+        self._alive[sid] = sp
         self.events.append(FireEvent(t, "ignite", sid, detail, float(i0)))
         if c.spotting_rate_per_s > 0:
             sp.next_spot_t = t + sp.rng.exponential(1.0 / c.spotting_rate_per_s)
@@ -284,6 +286,7 @@ class FireWorld:
 
     def _kill(self, sp: _Spot, t: float, cause: str) -> None:
         sp.alive = False
+        del self._alive[sp.id]
         sp.died_t = t
         sp.version += 1
         self.n_out += 1
@@ -320,7 +323,7 @@ class FireWorld:
     def apply_drop(self, footprint: DropFootprint) -> DropResult:
         """Drop retardant now (at ``self.t_s``) over ``footprint``."""
         t = self.t_s
-        alive = [sp for sp in self._spots.values() if sp.alive]
+        alive = list(self._alive.values())
         hits, coefs, out = [], [], []
         if alive:
             pos = np.array([sp.position(t) for sp in alive])
@@ -357,11 +360,11 @@ class FireWorld:
         return None
 
     def alive_ids(self) -> list[int]:
-        return [sid for sid, sp in self._spots.items() if sp.alive]
+        return list(self._alive)
 
     @property
     def n_alive(self) -> int:
-        return sum(1 for sp in self._spots.values() if sp.alive)
+        return len(self._alive)
 
     @property
     def n_born(self) -> int:
@@ -374,8 +377,8 @@ class FireWorld:
         """``(ids, xy)`` of the live spots at the current time, leaving out the ids in ``exclude``."""
         t = self.t_s
         ids, xy = [], []
-        for sp in self._spots.values():
-            if sp.alive and sp.id not in exclude:
+        for sp in self._alive.values():
+            if sp.id not in exclude:
                 dt = min(t, sp.t_stop) - sp.born_t  # SpotState.position, on Python floats (hot in the policy env)
                 q0, v = sp.q0, sp.v
                 ids.append(sp.id)
@@ -383,7 +386,7 @@ class FireWorld:
         return np.array(ids, dtype=int), np.array(xy, dtype=float).reshape(-1, 2)
 
     def intensities(self) -> np.ndarray:
-        return np.array([sp.intensity(self.t_s) for sp in self._spots.values() if sp.alive])
+        return np.array([sp.intensity(self.t_s) for sp in self._alive.values()])
 
     def spot(self, spot_id: int) -> SpotTruth:
         return self._truth(self._spots[spot_id], self.t_s)
@@ -443,6 +446,6 @@ class FireWorld:
 
     def snapshot(self) -> WorldSnapshot:
         """Truth at the current time: for the referee and for scoring, never for decisions."""
-        spots = tuple(self._truth(sp, self.t_s) for sp in self._spots.values() if sp.alive)
+        spots = tuple(self._truth(sp, self.t_s) for sp in self._alive.values())
         burnt = tuple((int(x), int(y)) for y, x in zip(*np.nonzero(self.burnt)))
         return WorldSnapshot(self.t_s, spots, self.n_born, self.n_out, burnt)

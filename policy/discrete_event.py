@@ -433,9 +433,22 @@ class FirefightCore:
                 self.plan_log.append({"t_s": t, "t_ub_s": None, "n_points": 0, "why": "no_tanker"})
                 self._push(t, _IDLE, (i, None, tid))
             return
-        targets = [self._planner_target(j, t) for j in sorted(self.tracks)]
-        first = next(g for g in targets if g.id == tid)
         busy = {j for j, tr in self.tracks.items() if tr.pending > 0}
+        # dispatch hands over only the fires within half a footprint of the first that are not busy
+        # (policy.dispatch.handover_targets): build the planner's targets for those alone, by the same test
+        e0, n0, _ = self._track_state(self.tracks[tid], t)
+        reach = 0.5 * self.pcfg.fov_width_m
+        near = []
+        for j in sorted(self.tracks):
+            if j != tid:
+                if j in busy:
+                    continue
+                e, n, _ = self._track_state(self.tracks[j], t)
+                if not math.hypot(e - e0, n - n0) <= reach:
+                    continue
+            near.append(j)
+        targets = [self._planner_target(j, t) for j in near]
+        first = next(g for g in targets if g.id == tid)
         infos = self.tanker_infos()
         states = [planning_tanker(self.sc, k, (self.tankers[k].e, self.tankers[k].n), self.tankers[k].heading,
                                   loads_remaining=self.tankers[k].loads, battery_time_left_s=infos[k].battery_left_s,
