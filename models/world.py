@@ -193,6 +193,8 @@ class FireWorld:
         self.t_s = 0.0
         self._spots: dict[int, _Spot] = {}
         self._alive: dict[int, _Spot] = {}  # the live subset of _spots, in the same (id) order
+        self._alive_version = 0  # bumped whenever a spot is born or dies
+        self._alive_cols: tuple | None = None  # (version, ids, [q0x q0y vx vy t_stop born_t] rows) of _alive
         self._next_id = 0
         self._heap: list[tuple[float, int, int, int, int]] = []  # (t, kind, id, version, seq)
         self._seq = 0
@@ -245,6 +247,7 @@ class FireWorld:
         )
         self._spots[sid] = sp
         self._alive[sid] = sp
+        self._alive_version += 1
         self.events.append(FireEvent(t, "ignite", sid, detail, float(i0)))
         if c.spotting_rate_per_s > 0:
             sp.next_spot_t = t + sp.rng.exponential(1.0 / c.spotting_rate_per_s)
@@ -287,6 +290,7 @@ class FireWorld:
     def _kill(self, sp: _Spot, t: float, cause: str) -> None:
         sp.alive = False
         del self._alive[sp.id]
+        self._alive_version += 1
         sp.died_t = t
         sp.version += 1
         self.n_out += 1
@@ -326,7 +330,7 @@ class FireWorld:
         alive = list(self._alive.values())
         hits, coefs, out = [], [], []
         if alive:
-            pos = np.array([sp.position(t) for sp in alive])
+            pos = self.positions()[1]  # = [sp.position(t) for sp in alive], same order and operations
             inside = footprint.contains(pos)
             c = self.cfg
             for sp, hit in zip(alive, inside):
@@ -375,15 +379,22 @@ class FireWorld:
 
     def positions(self, exclude=()) -> tuple[np.ndarray, np.ndarray]:
         """``(ids, xy)`` of the live spots at the current time, leaving out the ids in ``exclude``."""
-        t = self.t_s
-        ids, xy = [], []
-        for sp in self._alive.values():
-            if sp.id not in exclude:
-                dt = min(t, sp.t_stop) - sp.born_t  # SpotState.position, on Python floats (hot in the policy env)
-                q0, v = sp.q0, sp.v
-                ids.append(sp.id)
-                xy.append((float(q0[0]) + float(v[0]) * dt, float(q0[1]) + float(v[1]) * dt))
-        return np.array(ids, dtype=int), np.array(xy, dtype=float).reshape(-1, 2)
+        cols = self._alive_cols
+        if cols is None or cols[0] != self._alive_version:  # the motion columns change only at births and deaths
+            sps = self._alive.values()
+            cols = self._alive_cols = (
+                self._alive_version, np.array([sp.id for sp in sps], dtype=int),
+                np.array([(sp.q0[0], sp.q0[1], sp.v[0], sp.v[1], sp.t_stop, sp.born_t) for sp in sps],
+                         dtype=float).reshape(-1, 6))
+        _, ids, m = cols
+        dt = np.minimum(self.t_s, m[:, 4]) - m[:, 5]  # _Spot.position, over all live spots at once
+        xy = np.empty((len(ids), 2))
+        xy[:, 0] = m[:, 0] + m[:, 2] * dt
+        xy[:, 1] = m[:, 1] + m[:, 3] * dt
+        if exclude is not None and len(exclude):
+            keep = np.fromiter((sid not in exclude for sid in ids.tolist()), dtype=bool, count=len(ids))
+            return ids[keep], xy[keep]
+        return ids.copy(), xy
 
     def intensities(self) -> np.ndarray:
         return np.array([sp.intensity(self.t_s) for sp in self._alive.values()])
