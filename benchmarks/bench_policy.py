@@ -19,40 +19,75 @@ import torch
 PAPER_PRED_S, PAPER_TRAIN_S = 0.187, 1.7816
 
 
-def _prediction(sc, n: int) -> tuple[list[float], list[float], list[float], int]:
+def _numpy_tub_features(enc, inp):
+    """The encoder as it was before the T_UB column was compiled (baseline): the kernel's point-mass
+    column, then the planner's bound from the readable ``policy.durations.planner_service_bounds``."""
+    import itertools
+
+    from policy.durations import planner_service_bounds
+    from policy.encoding import _FIRE_COLS, _GET
+    from policy.relative import _NO_PLANNER, _TK_GET_NO_POSE, _encode_v2
+
+    n, k = len(inp.fires), len(_FIRE_COLS)
+    a = np.fromiter(itertools.chain.from_iterable(map(_GET, inp.fires)), float, k * n).reshape(n, k)
+    sc = np.array(inp.scouts_e_n, dtype=float).reshape(-1, 2)
+    tk = np.array([_TK_GET_NO_POSE(t) for t in inp.tankers], dtype=float).reshape(-1, 6)
+    *out, _ = _encode_v2(a, sc, tk, inp.agent_index, float(inp.t_s), float(inp.explore_progress), enc.fconst,
+                         enc.iconst, _NO_PLANNER, False)
+    if n and inp.tankers:
+        pe, pn = inp.scouts_e_n[inp.agent_index]
+        travel = np.hypot(a[:, 0] - pe, a[:, 1] - pn) / enc.team.scout_speed_m_s
+        ready = float(inp.t_s) + travel + enc.team.observe_time_s
+        serv = planner_service_bounds(inp.tankers, a[:, 0], a[:, 1], a[:, 5], a[:, 6], ready, enc.team)
+        out[4][1:, 7] = (np.minimum(serv, 3600.0) / 100.0).astype(np.float32)
+    return out
+
+
+def _prediction(sc, n: int):
     from policy.api import load_policy
     from policy.discrete_event import FirefightCore
     from policy.sartsa import featurize_for, featurize_reference
 
     pol = load_policy("sartsa", sc)
     core = FirefightCore(sc)
-    per_ep, q_only, walls, ref_ep, decisions = [], [], [], [], 0
+    per_ep, q_only, walls, ref_ep, old_ep, cpu_ep, decisions = [], [], [], [], [], [], 0
     for k in range(n):
         core.reset(30_000_000 + k)
-        t_act = t_q = t_ref = 0.0
+        t_act = t_q = t_ref = t_old = c_act = 0.0
         w0 = time.perf_counter()
         while not core.done:
             inp = core.observation_input()
+            c0 = time.thread_time()
             t0 = time.perf_counter()
             f = featurize_for(pol.net, inp, pol.team)
             t1 = time.perf_counter()
             q = pol._q.q_all(f.obs_index, f.obs_value, f.g, f.cells, f.f)
             a = int(np.argmax(q))
             t2 = time.perf_counter()
-            # baseline in the same run, same decision: the readable encoders + numpy Q
+            c_act += time.thread_time() - c0
+            # baselines in the same run, same decision: the readable encoders + numpy Q; and the
+            # encoder with the readable (numpy) T_UB column, as before it was compiled
             r = featurize_reference(inp, pol.team, pol.net.pool_cells)
             pol._q.q_all_numpy(r.obs_index, r.obs_value, r.g, r.cells, r.f)
             t3 = time.perf_counter()
+            o = _numpy_tub_features(pol.net._fast_encoder, inp)
+            qo = pol._q.q_all(*o)
+            int(np.argmax(qo))
+            t4 = time.perf_counter()
+            assert np.array_equal(o[4], f.f) and np.array_equal(qo, q), "compiled T_UB column differs"
             t_act += t2 - t0
             t_q += t2 - t1
             t_ref += t3 - t2
+            t_old += t4 - t3
             core.step(a)
             decisions += 1
-        walls.append(time.perf_counter() - w0 - t_ref)
+        walls.append(time.perf_counter() - w0 - t_ref - t_old)
         per_ep.append(t_act)
         q_only.append(t_q)
         ref_ep.append(t_ref)
-    return per_ep, q_only, walls, ref_ep, decisions // n
+        old_ep.append(t_old)
+        cpu_ep.append(c_act)
+    return per_ep, q_only, walls, ref_ep, old_ep, cpu_ep, decisions // n
 
 
 def _training(sc, n: int) -> float:
@@ -107,11 +142,11 @@ def run(quick: bool = False) -> str:
     torch.set_num_threads(1)
     sc = load_scenario("paper")
     n_pred, n_train, reps = (3, 8, 5) if quick else (20, 60, 30)
-    per_ep, q_only, walls, ref_ep, dec = _prediction(sc, n_pred)
+    per_ep, q_only, walls, ref_ep, old_ep, cpu_ep, dec = _prediction(sc, n_pred)
     train_s = _training(sc, n_train)
     dense, fact_t, fact_np, fact_jit, n_cand, width, encoder = _factored_vs_dense(sc, reps)
     p_med, q_med, w_med = statistics.median(per_ep), statistics.median(q_only), statistics.median(walls)
-    r_med = statistics.median(ref_ep)
+    r_med, o_med, c_med = statistics.median(ref_ep), statistics.median(old_ep), statistics.median(cpu_ep)
     lines = [
         "## policy",
         "",
@@ -124,6 +159,11 @@ def run(quick: bool = False) -> str:
         f"| prediction (encode + all-candidate Q, inside `Policy.act`) | {p_med:.4f} | {PAPER_PRED_S} "
         f"| {PAPER_PRED_S / p_med:.1f}x | <= 0.02 |",
         f"| prediction, Q evaluation only | {q_med:.4f} | {PAPER_PRED_S} | {PAPER_PRED_S / q_med:.1f}x | <= 0.02 |",
+        f"| prediction, CPU time of this process (thread time; the machine's load inflates wall time) | {c_med:.4f} "
+        f"| {PAPER_PRED_S} | {PAPER_PRED_S / c_med:.1f}x | <= 0.02 |",
+        f"| prediction with the T_UB column from numpy `planner_service_bounds` (baseline: the code before it "
+        f"was compiled; same decisions, same results) | {o_med:.4f} | {PAPER_PRED_S} "
+        f"| {PAPER_PRED_S / o_med:.1f}x | - |",
         f"| prediction with the readable encoders + numpy Q (baseline, same decisions) | {r_med:.4f} | {PAPER_PRED_S} "
         f"| {PAPER_PRED_S / r_med:.1f}x | - |",
         f"| training (env + acting + {24} replay updates) | {train_s:.3f} | {PAPER_TRAIN_S} "
@@ -141,8 +181,10 @@ def run(quick: bool = False) -> str:
         f"| factored, compiled loops (`NumpyQ.q_all`, numba; used for acting) | {1e3 * fact_jit:.3f} "
         f"| {dense / fact_jit:.1f}x |",
         "",
-        "Prediction encodes with the compiled `policy.relative.FastEncoderV2` (bit-equal to the readable "
-        f"per-part encoders, tested): {r_med / p_med:.1f}x faster than the readable path on the same decisions "
-        f"({1e6 * p_med / dec:.0f} vs {1e6 * r_med / dec:.0f} us per decision).",
+        "Prediction encodes with the compiled `policy.relative.FastEncoderV2`, whose kernel also computes the "
+        "planner's T_UB column (`policy.durations.planner_bound_nb`; bit-equal to the readable per-part encoders "
+        f"and to `planner_service_bounds`, tested): {o_med / p_med:.1f}x faster than with the numpy T_UB column and "
+        f"{r_med / p_med:.1f}x faster than the readable path, on the same decisions ({1e6 * p_med / dec:.0f} vs "
+        f"{1e6 * o_med / dec:.0f} vs {1e6 * r_med / dec:.0f} us per decision).",
     ]
     return "\n".join(lines)
