@@ -94,10 +94,60 @@ def _training(sc, n: int) -> float:
     from policy.sartsa import TrainConfig
     from policy.train import train
 
-    with tempfile.TemporaryDirectory() as d:
+    with tempfile.TemporaryDirectory() as d, _Parts() as parts:
         cfg = TrainConfig(episodes=n, warmup_transitions=500, eval_every=0)
         summary = train(sc, cfg, Path(d), quiet=True, checkpoint_every=10**9)
-    return summary["train_s_per_episode"]
+    return summary["train_s_per_episode"], parts
+
+
+#: What the training time is split into: (depth, label, module, class or None, attribute). A part's
+#: time includes the deeper parts listed under it.
+_PARTS = (
+    (0, "episode: environment + acting (`run_learning_episode`)", "policy.train", None, "run_learning_episode"),
+    (1, "environment steps (`FirefightCore.step`)", "policy.discrete_event", "FirefightCore", "step"),
+    (2, "tanker hand-over: planner (`policy.dispatch.dispatch` -> `planner.allocate`)", "policy.discrete_event", None,
+     "dispatch"),
+    (2, "explore (`_start_explore`: sweep, FOV test, detection draws)", "policy.discrete_event", "FirefightCore",
+     "_start_explore"),
+    (2, "observations (`_observe`)", "policy.discrete_event", "FirefightCore", "_observe"),
+    (2, "world advance (`_advance_world`)", "policy.discrete_event", "FirefightCore", "_advance_world"),
+    (2, "retardant drops (`_do_drop`)", "policy.discrete_event", "FirefightCore", "_do_drop"),
+    (1, "observation rows (`FirefightCore.observation_input`)", "policy.discrete_event", "FirefightCore",
+     "observation_input"),
+    (1, "encoding incl. the T_UB column (`Learner.featurize`)", "policy.sartsa", "Learner", "featurize"),
+    (1, "Q of all candidates (`Learner.q_all`)", "policy.sartsa", "Learner", "q_all"),
+    (0, "replay updates (`Learner.update`, 24 per episode)", "policy.sartsa", "Learner", "update"),
+)
+
+
+class _Parts:
+    """Thread (CPU) time per part over a training run, by wrapping the functions (restored on exit)."""
+
+    def __enter__(self):
+        import importlib
+
+        self.acc, self.calls, self._undo = {}, {}, []
+        for _, label, mod, cls, attr in _PARTS:
+            owner = getattr(importlib.import_module(mod), cls) if cls else importlib.import_module(mod)
+            fn = getattr(owner, attr)
+            self.acc[label], self.calls[label] = 0.0, 0
+
+            def timed(*a, _fn=fn, _label=label, **k):
+                t0 = time.thread_time()
+                try:
+                    return _fn(*a, **k)
+                finally:
+                    self.acc[_label] += time.thread_time() - t0
+                    self.calls[_label] += 1
+
+            setattr(owner, attr, timed)
+            self._undo.append((owner, attr, fn))
+        return self
+
+    def __exit__(self, *exc):
+        for owner, attr, fn in reversed(self._undo):
+            setattr(owner, attr, fn)
+        return False
 
 
 def _factored_vs_dense(sc, reps: int) -> tuple[float, float, float, int]:
@@ -143,7 +193,9 @@ def run(quick: bool = False) -> str:
     sc = load_scenario("paper")
     n_pred, n_train, reps = (3, 8, 5) if quick else (20, 60, 30)
     per_ep, q_only, walls, ref_ep, old_ep, cpu_ep, dec = _prediction(sc, n_pred)
-    train_s = _training(sc, n_train)
+    train_s, parts = _training(sc, n_train)
+    n_dec = max(parts.calls[_PARTS[1][1]], 1)  # FirefightCore.step calls = decisions
+    train_cpu = (parts.acc[_PARTS[0][1]] + parts.acc[_PARTS[-1][1]]) / n_train
     dense, fact_t, fact_np, fact_jit, n_cand, width, encoder = _factored_vs_dense(sc, reps)
     p_med, q_med, w_med = statistics.median(per_ep), statistics.median(q_only), statistics.median(walls)
     r_med, o_med, c_med = statistics.median(ref_ep), statistics.median(old_ep), statistics.median(cpu_ep)
@@ -168,7 +220,17 @@ def run(quick: bool = False) -> str:
         f"| {PAPER_PRED_S / r_med:.1f}x | - |",
         f"| training (env + acting + {24} replay updates) | {train_s:.3f} | {PAPER_TRAIN_S} "
         f"| {PAPER_TRAIN_S / train_s:.1f}x | <= 0.2 |",
+        f"| training, CPU time of the training process (episodes + updates, below) | {train_cpu:.3f} "
+        f"| {PAPER_TRAIN_S} | {PAPER_TRAIN_S / train_cpu:.1f}x | <= 0.2 |",
         f"| whole greedy episode wall time (env + policy) | {w_med:.3f} | - | - | - |",
+        "",
+        f"Where the training time goes (CPU time of the training process over the {n_train} episodes, by part; "
+        "the parts marked `. .` are inside the one above them):",
+        "",
+        "| part | CPU s/episode | us per decision | calls per episode |",
+        "|---|---:|---:|---:|",
+        *(f"| {'. . ' * depth}{lab} | {parts.acc[lab] / n_train:.4f} | {1e6 * parts.acc[lab] / n_dec:.0f} "
+          f"| {parts.calls[lab] / n_train:.0f} |" for depth, lab, *_ in _PARTS),
         "",
         f"Q evaluation of all {n_cand} candidates of one decision, same weights (median of {reps}):",
         "",
