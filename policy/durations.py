@@ -14,6 +14,9 @@ planner has no vectorised form, so :func:`case2_one_point_bounds` writes that on
 once over arrays (tests/policy/test_policy_durations.py checks it against ``case2_bounds``
 element by element, bit for bit). The compiled encoder (``policy.relative._encode_v2_py``) holds
 the only other copy, tested bit-equal to :func:`service_time_bounds` through the action features.
+The planner's per-candidate bound (:func:`first_point_bounds` / :func:`planner_service_bounds`,
+readable, numpy) has one compiled form, :func:`planner_bound_nb` (same operations, bit-equal,
+tests/policy/test_policy_fast_bounds.py), which the encoder's kernel calls for acting and training.
 The tanker's choice is the planner's greedy rule (smallest bound). Scout travel is straight
 flight at cruise.
 """

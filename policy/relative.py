@@ -156,10 +156,12 @@ class FastEncoderV2:
     budget is ~40 us per decision (``make bench``); the reference spends ~140 us, almost all of it
     numpy call overhead on ~20-element arrays. Returns ``(obs_index, obs_value, g, rows, f)``.
 
-    The kernel holds a compiled copy of two formulas that live elsewhere: the T_UB service column
-    is ``policy.durations.service_time_bounds`` (itself ``planner.bounds.case2_bounds``, tested
-    bit-equal) and the features are ``encoding.action_features``. The copy may stay only because
-    the fast-encoder test holds it bit-equal to those readable versions.
+    The kernel holds a compiled copy of two formulas that live elsewhere: the point-mass T_UB
+    service column is ``policy.durations.service_time_bounds`` (itself ``planner.bounds.case2_bounds``,
+    tested bit-equal) and the features are ``encoding.action_features``. The copy may stay only
+    because the fast-encoder test holds it bit-equal to those readable versions. With tankers that
+    carry a pose, the service column is the planner's bound, computed by the compiled form that lives
+    in ``policy.durations`` (``planner_bound_nb``, tested bit-equal to ``planner_service_bounds``).
     """
 
     def __init__(self, grid: CoarseGrid, team):
@@ -196,6 +198,7 @@ class FastEncoderV2:
 
 
 _TK_GET = operator.attrgetter("e_m", "n_m", "free_at_s", "loads_left", "heading_rad", "battery_left_s")
+# without a pose the kernel never reads the heading column: any number fills it (``heading_rad`` is None)
 _TK_GET_NO_POSE = operator.attrgetter("e_m", "n_m", "free_at_s", "loads_left", "loads_left", "battery_left_s")
 _NO_PLANNER = np.zeros(11)  # (unused planner constants)
 

@@ -70,3 +70,23 @@ def test_short_training_run_is_the_same_with_the_readable_encoders(tmp_path, mon
     assert any(r["loss"] for r in fast_rows)  # replay updates happened
     assert fast_w.keys() == ref_w.keys()
     assert all(torch.equal(fast_w[k], ref_w[k]) for k in fast_w)
+
+
+def test_a_map_of_the_same_cell_count_but_another_shape_is_still_refused_when_its_inputs_do_not_fit():
+    """The index check is skipped only where no index can reach the net's input count."""
+    import pytest
+
+    from policy.api import PolicyError
+    from policy.encoding import KnownFire, MapSpec, ObservationInput, TankerInfo
+
+    sc = load_scenario("paper")
+    pol = load_policy("sartsa", sc)
+    tankers = (TankerInfo(0.0, 0.0, 0.0, 2, 0.5, 3000.0),)
+    long_thin = MapSpec(10_000, 1, 10.0)  # the same 10 000 cells in one row: far more coarse inputs
+    far = ObservationInput(0.0, long_thin, (KnownFire(0, 99_000.0, 5.0, 800.0, 3.0, 0, False),), ((99_500.0, 5.0),),
+                           tankers, 0)
+    with pytest.raises(PolicyError, match="needs more"):
+        pol.q_values(far)
+    tall = MapSpec(50, 200, 10.0)  # fewer coarse inputs than the net has: never refused
+    inp = ObservationInput(0.0, tall, (KnownFire(0, 450.0, 1900.0, 800.0, 3.0, 0, False),), ((5.0, 5.0),), tankers, 0)
+    assert pol.q_values(inp).shape == (2,)
