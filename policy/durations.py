@@ -37,7 +37,8 @@ from planner.waypoints import free_leg, leg_length
 
 __all__ = ["TeamModel", "service_time_bound", "service_time_bounds", "case2_one_point_bounds", "choose_tanker",
            "exploit_duration_estimate", "exploit_duration_estimates", "first_point_bounds", "planner_service_bounds",
-           "planner_service_bounds_fast", "planner_constants"]
+           "planner_service_bounds_fast", "planner_constants", "planner_bound_nb", "first_point_bound_nb",
+           "tanker_rows"]
 
 
 @dataclass(frozen=True)
