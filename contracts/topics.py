@@ -59,7 +59,8 @@ SUMMARY: t, scenario, policy, seed, time_to_find_all_s, time_to_extinguish_all_s
     plus service_minus_t_ub_median_s, decisions, explore, exploit, detections, truth_samples,
     vehicles_lost, vehicles_back, reassignments (lost vehicles: docs/GROUND_STATION.md),
     stage_resends, takeoff_retries, clock_jumps_dropped (docs/RELIABILITY.md), scout_battery_swaps
-    (scouts sent home on a short battery that took off again with a new one: docs/GROUND_STATION.md)
+    (scouts sent home on a short battery that took off again with a new one: docs/GROUND_STATION.md),
+    during_service ("explore"|"hold": the ground station's ``--during-service``)
 
 MCAP log_time = publish_time = the payload's ``t`` (sim time) in ns.
 TRUTH_FIRES: t, n_alive, n_born, n_out, fires: [ {id, e_m, n_m, ve_m_s, vn_m_s, intensity_kw_m,

@@ -4,6 +4,7 @@
         [--speedup X|max] [--lockstep|--no-lockstep] [--seed N] [--log-dir DIR] [--zenoh-listen ENDPOINT]
         [--zenoh-connect ENDPOINT] [--zenoh-mode peer|client]
         [--max-sim-time S] [--forward udp:HOST:PORT] [--summary-json FILE] [--foxglove [HOST:]PORT]
+        [--during-service explore|hold]
     python -m mission.ground_station --mavlink udpin:127.0.0.1:14550 --scenario demo   (vehicles already up)
     python -m mission.ground_station --sitl --scenario test --fail 1:motor:100         (a scout fails at 100 s)
     python -m mission.ground_station --mavlink udpin:127.0.0.1:14550 --resume logs/<run-id>/   (take over)
@@ -43,6 +44,7 @@ from contracts.scenario import ScenarioError, load_scenario, parse_failure, scen
 from contracts.signing import REJECT_KINDS, SigningKeyError, load_key
 from models.geo import LocalFrame
 from policy import PolicyError, load_policy
+from policy.dispatch import DEFAULT_DURING_SERVICE, DURING_SERVICE
 
 from .actuator import LinkActuator
 from .foxglove_live import DEFAULT_ADDRESS as DEFAULT_FOXGLOVE
@@ -91,6 +93,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--max-sim-time", type=float, default=None, help="stop at this sim time (s)")
     ap.add_argument("--forward", action="append", default=[], help="mirror vehicle traffic to udp:HOST:PORT")
     ap.add_argument("--summary-json", default=None)
+    ap.add_argument("--during-service", choices=DURING_SERVICE, default=DEFAULT_DURING_SERVICE,
+                    help="the scout after its hand-over: free to explore (paper Sec. V-B, as policy.train) "
+                         "or held over the fire until the sortie is over")
     ap.add_argument("--start-timeout", type=float, default=90.0, help="wall s to wait for every vehicle")
     ap.add_argument("--resume", default=None, metavar="logs/RUN-ID/",
                     help="take over the mission of a ground station that died, from its log, with the vehicles "
@@ -215,6 +220,7 @@ class GroundStation:
         self.dir = Path(args.log_dir) / self.run_id
         self.frame = LocalFrame.from_site(scenario.site)
         self.signing_key = signing_key  # contracts.signing.load_key(--signing-key), read once by main()
+        self.during_service = getattr(args, "during_service", None) or DEFAULT_DURING_SERVICE
         self.scorer = Scorer(scenario)
         self.bus = self.rec = self.link = self.child = self.actuator = self.mission = self.live = None
         self.summary: dict | None = None
@@ -264,7 +270,7 @@ class GroundStation:
         listen = [_resolve_port0(ep) for ep in listen]  # port 0: the SITL child needs the real one
         self.bus = Bus(listen=listen, connect=self.args.zenoh_connect, background=True, mode=self.args.zenoh_mode)
         meta = {"run_id": self.run_id, "scenario": self.sc.name, "policy": self.policy.name, "seed": self.seed,
-                "started_utc": dt.datetime.now(dt.UTC).isoformat()}
+                "started_utc": dt.datetime.now(dt.UTC).isoformat(), "during_service": self.during_service}
         if self.resume is not None:
             meta["resumed_from"] = self.resume.run_dir.name
         if self.args.foxglove is not None:
@@ -286,7 +292,7 @@ class GroundStation:
             self._start_sitl(self.link.local_port, listen or self.args.zenoh_connect)  # (client: the router)
         self.actuator = LinkActuator(self.link)
         self.mission = MissionLoop(self.sc, self.policy, self.actuator, self._sink, seed=self.seed,
-                                   planner=PlannerBridge(self.sc))
+                                   planner=PlannerBridge(self.sc), during_service=self.during_service)
         if self.resume is not None:
             self.resume.restore_tracks(self.mission.tracker)
             self.mission.resume = self.resume  # loads and open tasks' fires once the team is started
@@ -528,6 +534,7 @@ class GroundStation:
                 self.summary["link"] = {k: int(v) for k, v in sorted(self.link.counters.items())}
             if self.lockstep:
                 self.summary["lockstep"] = dict(self.lockstep_stats)
+            self.summary["during_service"] = self.during_service
             try:
                 self._sink(topics.KEY_SUMMARY, self.summary)
             except Exception:  # noqa: BLE001 - the summary still reaches stdout and the file

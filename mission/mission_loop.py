@@ -47,10 +47,12 @@ _STEP_TYPES = frozenset({"GLOBAL_POSITION_INT", "MISSION_CURRENT", "MISSION_ITEM
 
 class MissionLoop:
     """See the module docstring. ``policy`` has ``act(inp, rng) -> int`` and a ``name``; ``planner``
-    is a ``mission.planning.PlannerBridge``."""
+    is a ``mission.planning.PlannerBridge``; ``during_service``: the scout after its hand-over
+    (``policy.dispatch.DURING_SERVICE``; None = ``DEFAULT_DURING_SERVICE``, "explore")."""
 
     def __init__(self, scenario, policy, actuator: Actuator, sink: Callable[[str, dict], None], *,
-                 seed: int = 0, planner=None, window_s: float = 1.0, reach_m: float = 6.0):
+                 seed: int = 0, planner=None, window_s: float = 1.0, reach_m: float = 6.0,
+                 during_service: str | None = None):
         self.sc = scenario
         self.sink = sink
         self.fleet = FleetState(LocalFrame.from_site(scenario.site))
@@ -59,7 +61,7 @@ class MissionLoop:
         self.detections = DetectionWindows(self.tracker, window_s, self.stats)
         self.tankers = TankerMachine(scenario, self.fleet, actuator, sink, self.stats)
         self.scouts = ScoutMachine(scenario, self.fleet, self.tracker, self.tankers, policy, planner, actuator, sink,
-                                   self.stats, seed=seed, reach_m=reach_m)
+                                   self.stats, seed=seed, reach_m=reach_m, during_service=during_service)
         self.tankers.on_reopen = lambda tk, ids: self.scouts.reopen(tk.scout, tk.task_id, ids)
         self.started = False
         self.resume = None  # mission.resume.ResumeState: applied once the team is started

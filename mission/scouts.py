@@ -6,9 +6,16 @@ the learning environment) ->
 * explore: ``explore`` the next leg of its sweep chunk (``mission.explore_legs``) -> idle when reached;
 * exploit: ``travel`` to the fire -> ``observe`` it ``observe_time_s`` (following the estimate)
   -> ask the planner for a tanker and a waypoint list under TEB/T_UB and hand it to the tanker
-  machine -> ``watch`` over the fire until the task is done (or its T_UB plus a margin runs
-  out) -> ``revisit``: observe once more -> idle. With no free tanker it waits over the fire
-  (``wait_tanker``) until one is back at staging, at most the time to fly there and back.
+  machine -> what ``during_service`` says (``policy.dispatch.DURING_SERVICE``, the learning
+  environment's setting; ``--during-service``):
+
+  - "explore" (default, paper Sec. V-B): idle at once - the policy decides again while the
+    tanker serves (the fire is ``being_serviced`` in its observation until the task ends);
+  - "hold" (the ablation): ``watch`` over the fire until the task is done (or its T_UB plus a
+    margin runs out) -> ``revisit``: observe once more -> idle.
+
+  With no free tanker it waits over the fire (``wait_tanker``) until one is back at staging, at
+  most the time to fly there and back.
 
 Idle is a moment, not a phase: the next choice is made at once. The machine reads the fleet's
 mirrors (``mission.vehicle_state``) and the tracker, commands through an actuator and publishes
@@ -37,9 +44,12 @@ it again (``takeoff``) and takes it back into the team (re-split; counted in
 Deviations from the paper (also in docs/GROUND_STATION.md):
 * the observation time before planning is the scenario's ``observe_time_s`` (the paper leaves it
   implicit: the perception agent must estimate the target before the action agent is sent);
-* the scout waits over the fire until the tanker's task ends (or its T_UB, plus a margin, runs
-  out) and observes once more before its next decision: the paper's action duration for an
-  exploit is the T_UB; here it is what the tanker actually needed, measured.
+* with ``during_service="hold"`` the scout waits over the fire until the tanker's task ends (or
+  its T_UB, plus a margin, runs out) and observes once more before its next decision (the
+  environment's hold waits for the T_UB itself); with "explore" nobody watches the fire during
+  the sortie (its drop points are fixed at the upload either way): its track coasts until a
+  camera sees it again, and a fire the drops put out keeps its track until a scout looks there
+  (misses remove it; the policy may choose it again once the task is over).
 """
 
 from __future__ import annotations
@@ -122,8 +132,12 @@ class ScoutMachine:
 
     def __init__(self, scenario, fleet: FleetState, tracker: FirespotTracker, tankers: TankerMachine, policy,
                  planner, actuator: Actuator, publish: Callable[[str, dict], None], stats: MissionStats, *,
-                 seed: int = 0, reach_m: float = 6.0):
+                 seed: int = 0, reach_m: float = 6.0, during_service: str | None = None):
+        from policy.dispatch import DEFAULT_DURING_SERVICE, check_during_service
         from policy.encoding import MapSpec
+
+        #: the scout after its hand-over: "explore" or "hold" (``policy.dispatch.DURING_SERVICE``)
+        self.during_service = check_during_service(during_service or DEFAULT_DURING_SERVICE)
 
         self.sc = scenario
         self.fleet = fleet
@@ -367,6 +381,10 @@ class ScoutMachine:
                    guarantee=plan.guarantee, n_points=len(tk.points), cut_reason=plan.cut_reason)
         self.publish(topics.KEY_DECISION, dec)
         self.tankers.publish_task(tk)
+        if self.during_service == "explore":  # free while the tanker serves (paper Sec. V-B)
+            task.task_id = None
+            self._decide(sid)
+            return
         margin = WATCH_MARGIN_S + loiter_lap_s(self.sc.tankers)
         task.phase, task.since_t, task.task_id = "watch", t, tk.task_id
         task.deadline_t = t + (plan.t_ub_s or 0.0) + margin

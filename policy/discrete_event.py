@@ -51,7 +51,16 @@ from planner.dubins import dubins_to_point
 from planner.types import LinearGaussianTarget, PlannerConfig
 
 from .coverage import coverage_path, split_path
-from .dispatch import ROLL_REVERSAL_S, dispatch, known_fire, max_tanker_wait_s, planning_tanker, staging_point
+from .dispatch import (
+    DEFAULT_DURING_SERVICE,
+    ROLL_REVERSAL_S,
+    check_during_service,
+    dispatch,
+    known_fire,
+    max_tanker_wait_s,
+    planning_tanker,
+    staging_point,
+)
 from .durations import TeamModel, _start, choose_tanker
 from .encoding import KnownFire, MapSpec, ObservationInput, TankerInfo
 
@@ -71,14 +80,13 @@ class EnvConfig:
     dispatch: str = "planner"
     # "explore": the scout is free again once it has handed the fire over (paper Sec. V-B: it
     # explores while the tanker serves); "hold": it supervises until the plan's T_UB and observes
-    # the fire once more (the v1 environment and today's ground station).
-    during_service: str = "explore"
+    # the fire once more (the v1 environment; the ground station's `--during-service hold`).
+    during_service: str = DEFAULT_DURING_SERVICE  # policy.dispatch: shared with the ground station
 
     def __post_init__(self):
         if self.dispatch not in ("planner", "point_mass"):
             raise ValueError(f"dispatch = {self.dispatch!r} must be 'planner' or 'point_mass'")
-        if self.during_service not in ("explore", "hold"):
-            raise ValueError(f"during_service = {self.during_service!r} must be 'explore' or 'hold'")
+        check_during_service(self.during_service)
 
 
 #: The environment of the paper_v1 results (before issue 14).

@@ -13,7 +13,10 @@ policy learns on the decisions that fly:
   radius, ``L1_TURN_FACTOR`` times the bank-limited one);
 * :func:`dispatch`: ``planner.allocate`` (greedy by availability, recruitment, and through it
   ``planner.build_waypoint_list``: TEB, Steiner zones, multi-point lists, Case 3, escape time,
-  battery, retardant, turn radius and run-in).
+  battery, retardant, turn radius and run-in);
+* :data:`DURING_SERVICE` / :data:`DEFAULT_DURING_SERVICE`: what the scout does once it has handed
+  its fire over (``EnvConfig.during_service``, ``--during-service`` of ``policy.train``,
+  ``policy.evaluate`` and ``mission.ground_station``).
 
 Dependency rule: planner <- policy <- mission; nothing here imports ``mission``.
 """
@@ -30,7 +33,8 @@ from models.aircraft import holding_radius_m, turn_radius_m
 
 from .encoding import KnownFire
 
-__all__ = ["L1_TURN_FACTOR", "ROLL_REVERSAL_S", "speed_std_from_cov", "known_fire", "handover_targets",
+__all__ = ["L1_TURN_FACTOR", "ROLL_REVERSAL_S", "DURING_SERVICE", "DEFAULT_DURING_SERVICE",
+           "check_during_service", "speed_std_from_cov", "known_fire", "handover_targets",
            "planning_tanker", "dispatch", "staging_point",
            "max_tanker_wait_s"]
 
@@ -44,6 +48,22 @@ L1_TURN_FACTOR = 1.4
 #: Seconds a tanker flies on along its loiter circle after the hand-over before it turns the
 #: planned way: rolling from the loiter bank into the opposite bank took ~4-6 s (SITL, demo).
 ROLL_REVERSAL_S = 4.0
+#: The scout once it has handed its fire over to a tanker. "explore": it is free at once (paper
+#: Sec. V-B: it explores while the tanker serves; its next decision is made at the hand-over).
+#: "hold" (the ablation; the v1 environment and the ground station before issue 14): it stays
+#: over the fire while the tanker serves - the environment until the plan's T_UB, the ground
+#: station until the sortie is over (at most its T_UB plus a margin) - and observes it once more.
+DURING_SERVICE = ("explore", "hold")
+#: The one default of the environment (``EnvConfig``), the training/evaluation CLIs and the
+#: ground station.
+DEFAULT_DURING_SERVICE = "explore"
+
+
+def check_during_service(mode: str) -> str:
+    """``mode`` if it is one of :data:`DURING_SERVICE`, else a ``ValueError`` naming them."""
+    if mode not in DURING_SERVICE:
+        raise ValueError(f"during_service = {mode!r} must be one of {', '.join(map(repr, DURING_SERVICE))}")
+    return mode
 
 
 def speed_std_from_cov(velocity_cov) -> float:

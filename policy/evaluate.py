@@ -30,6 +30,7 @@ from contracts.scenario import ScenarioError, load_scenario
 
 from .api import PolicyError, load_policy
 from .discrete_event import EnvConfig, EpisodeMetrics, FirefightCore
+from .dispatch import DURING_SERVICE
 from .parallel import ParallelError, SerialExecutor, add_cli_args, make_executor
 from .rollout import run_policy_episode
 from .sartsa import CREDITS, TrainConfig
@@ -432,7 +433,7 @@ def add_env_arguments(ap: argparse.ArgumentParser) -> None:
     """``--env`` / ``--during-service``: the environment's tanker dispatch and scout rule (EnvConfig)."""
     ap.add_argument("--env", choices=("planner", "point_mass"), default=EnvConfig.dispatch,
                     help="tanker dispatch: the planner's (as the ground station), or the v1 point mass (paper_v1)")
-    ap.add_argument("--during-service", choices=("explore", "hold"), default=EnvConfig.during_service,
+    ap.add_argument("--during-service", choices=DURING_SERVICE, default=EnvConfig.during_service,
                     help="the scout after its hand-over: free to explore (paper Sec. V-B) or held until T_UB (v1)")
 
 

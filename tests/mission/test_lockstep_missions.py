@@ -9,7 +9,9 @@ vehicles' answers to commands sent from several threads arrived; the mission doe
 former and handles the latter in the lockstep gate's order (tests/mission/test_lockstep.py).
 
 Default suite: two max-speed runs cut at 300 s of sim time (a first sortie and its drop), and
-8x against max cut at 80 s. Slow: the full mission at 1x, 20x and max.
+8x against max cut at 80 s; one more 300 s run with ``--during-service hold`` against the first
+(the scout after its hand-over: free by default, as in the learning environment). Slow: the full
+mission at 1x, 20x and max.
 """
 
 from __future__ import annotations
@@ -76,12 +78,60 @@ def _sane(summary: dict, records: dict, t_s: float) -> None:
     assert records["/truth/fires"] and records["/tracks"]
 
 
-def test_two_max_speed_runs_with_the_same_seed_are_identical(tmp_path):
-    a = _fly(tmp_path, "a", "max", "--max-sim-time", "300")
+@pytest.fixture(scope="module")
+def max300(tmp_path_factory):
+    """One max-speed run cut at 300 s (default ``--during-service``, explore), read by two tests."""
+    return _fly(tmp_path_factory.mktemp("lockstep300"), "a", "max", "--max-sim-time", "300")
+
+
+def test_two_max_speed_runs_with_the_same_seed_are_identical(tmp_path, max300):
+    a = max300
     b = _fly(tmp_path, "b", "max", "--max-sim-time", "300")
     _sane(*a, 300.0)
     assert a[0]["sorties"] >= 1 and a[0]["drops"] >= 1 and a[0]["time_to_find_all_s"] is not None
     _assert_same(a, b)
+
+
+def _after_handover(records: dict) -> list[tuple[dict, dict, list[dict]]]:
+    """Per dispatch of the run: (its "dispatch" decision, its task's "done" record or None, the
+    dispatching scout's "choose" decisions after it, in order)."""
+    decisions = records["/decision"]
+    out = []
+    for d in (d for d in decisions if d["stage"] == "dispatch" and d["tanker"] is not None):
+        task = [p for p in records[f"/tasks/{d['tanker']}"] if p["dispatched_t"] == d["t"]]
+        done = next((p for p in task if p["status"] == "done"), None)
+        later = [c for c in decisions if c["stage"] == "choose" and c["scout"] == d["scout"] and c["t"] >= d["t"]
+                 and decisions.index(c) > decisions.index(d)]
+        out.append((d, done, later))
+    return out
+
+
+def test_the_scout_is_free_after_its_hand_over_by_default_and_held_with_during_service_hold(tmp_path, max300):
+    """Explore (default, the learning environment's ``--during-service``): the scout that handed a
+    fire over makes its next choice at the hand-over, before the sortie's first drop and long
+    before its T_UB has elapsed. Hold: no choice while the tanker serves; the next one only after
+    the sortie is done and the scout has observed the fire once more (``observe_time_s``)."""
+    from contracts.scenario import load_scenario
+
+    observe_s = load_scenario("test").scouts.observe_time_s
+    explore, hold = max300, _fly(tmp_path, "hold", "max", "--max-sim-time", "300", "--during-service", "hold")
+    assert explore[0]["during_service"] == "explore" and hold[0]["during_service"] == "hold"
+    _sane(*hold, 300.0)
+    # the same mission up to the first hand-over: the choice is the only difference
+    n = next(i for i, d in enumerate(explore[1]["/decision"]) if d["stage"] == "dispatch") + 1
+    assert hold[1]["/decision"][:n] == explore[1]["/decision"][:n]
+    runs = {name: _after_handover(rec) for name, (_, rec) in (("explore", explore), ("hold", hold))}
+    assert runs["explore"] and runs["hold"]
+    for d, _done, later in runs["explore"]:
+        assert later, d  # it was given a new task
+        assert later[0]["t"] == d["t"] < d["t"] + d["t_ub_s"]  # at the hand-over itself
+    d, done, later = runs["explore"][0]
+    assert done is not None and later[0]["t"] < done["t"]  # before the tanker had served the fire
+    for d, done, later in runs["hold"]:
+        assert done is not None, d  # the first sortie ends inside 300 s
+        assert all(c["t"] >= done["t"] + observe_s for c in later), (d, done, later)
+    d, done, later = runs["hold"][0]
+    assert later and later[0]["t"] >= d["t"] + d["t_ub_s"]  # on this seed: after the T_UB, too
 
 
 @pytest.fixture(scope="module")

@@ -83,10 +83,11 @@ class RecordingPlanner:
 class Team:
     """The loop and four scripted vehicles; ``tick`` is one sim second of their messages."""
 
-    def __init__(self):
+    def __init__(self, during_service=None):
         self.policy, self.planner = ExplorePolicy(), RecordingPlanner()
         self.act, self.bus = RecordingActuator(), Bus()
-        self.loop = MissionLoop(SC, self.policy, self.act, self.bus, seed=0, planner=self.planner)
+        self.loop = MissionLoop(SC, self.policy, self.act, self.bus, seed=0, planner=self.planner,
+                                during_service=during_service)
         self.v = {S1: VehicleScript(S1, FRAME, False), S2: VehicleScript(S2, FRAME, False),
                   T1: VehicleScript(T1, FRAME, True), T2: VehicleScript(T2, FRAME, True)}
         self.at = {S1: (10.0, 10.0, 0.0), S2: (280.0, 280.0, 0.0),
@@ -263,12 +264,17 @@ def _dispatched(m):
     for _ in range(int(SC.scouts.observe_time_s) + 1):
         m.tick(sees={S1})
     (task,) = m.loop.tasks
-    assert st.phase == "watch" and task.status == "uploaded"
+    # held: it watches the sortie; free (the default): it explores at once
+    assert st.phase == ("watch" if m.loop.scouts.during_service == "hold" else "explore")
+    assert task.status == "uploaded"
     return track, task
 
 
-def test_a_lost_tankers_unfinished_drops_are_re_planned_with_the_other_tanker():
-    m = Team()
+@pytest.mark.parametrize("during_service", ["hold", "explore"])
+def test_a_lost_tankers_unfinished_drops_are_re_planned_with_the_other_tanker(during_service):
+    """Held, the watching scout dispatches again at once; free, nobody watches the fire: it is
+    handed over, and the next scout to decide flies to it, observes it and dispatches."""
+    m = Team(during_service)
     m.start()
     track, task = _dispatched(m)
     first = task.tanker
@@ -285,7 +291,16 @@ def test_a_lost_tankers_unfinished_drops_are_re_planned_with_the_other_tanker():
     assert task.status == "aborted"
     aborted = m.bus.on(topics.key_tasks(first))[-1]
     assert aborted["reason"].startswith("tanker lost") and aborted["reopened_track_ids"] == [track.id]
-    m.tick(sees={S1})  # the watching scout dispatches again at once, to the tanker that is left
+    if during_service == "explore":
+        assert m.loop.scouts.handover == [track.id] and len(m.planner.requests) == 1
+        m.loop.scouts.tasks[S1].deadline_t = m.t  # its explore leg ends: it decides, takes the fire
+        m.tick(sees={S1})
+        (handover,) = m.decisions("handover")
+        assert (handover["scout"], handover["track_id"]) == (S1, track.id) and not m.loop.scouts.handover
+        for _ in range(int(SC.scouts.observe_time_s) + 2):  # over it already: observe, then dispatch
+            m.tick(sees={S1})
+    else:
+        m.tick(sees={S1})  # the watching scout dispatches again at once, to the tanker that is left
     assert m.planner.requests[-1] == (track.id, [other])
     assert [t.tanker for t in m.loop.tasks] == [first, other] and m.loop.tasks[1].is_open
     assert m.loop.stats.reassignments == 1

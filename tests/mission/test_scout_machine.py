@@ -64,10 +64,11 @@ class RecordingPlanner:
 class Mission:
     """The loop and the two vehicles' scripts; ``tick`` is one sim second of their messages."""
 
-    def __init__(self, choices):
+    def __init__(self, choices, during_service=None):
         self.policy, self.planner = ScriptedPolicy(choices), RecordingPlanner()
         self.act, self.bus = RecordingActuator(), Bus()
-        self.loop = MissionLoop(SC, self.policy, self.act, self.bus, seed=0, planner=self.planner)
+        self.loop = MissionLoop(SC, self.policy, self.act, self.bus, seed=0, planner=self.planner,
+                                during_service=during_service)
         self.scout, self.tanker = VehicleScript(SID, FRAME, tanker=False), VehicleScript(TID, FRAME, tanker=True)
         self.staging = staging_point(SC, 0, 1)
         self.scout_at, self.t = (FIRE[0], FIRE[1], 0.0), 0.0
@@ -108,7 +109,8 @@ class Mission:
 
 
 def test_scout_explores_exploits_observes_dispatches_watches_and_decides_again():
-    m = Mission(choices=[0, 1, 0])
+    """``during_service="hold"`` (the ablation): the scout watches the sortie and revisits."""
+    m = Mission(choices=[0, 1, 0], during_service="hold")
     m.start_and_take_off()
 
     # explore: the next leg of its sweep chunk, from where it is
@@ -185,6 +187,63 @@ def test_scout_explores_exploits_observes_dispatches_watches_and_decides_again()
     assert m.loop.stats.decisions == 3 and m.loop.stats.exploit == 1 and m.loop.stats.sorties == 1
 
 
+def _exploit_and_observe(m):
+    """Explore (nothing known), see the fire on the way, exploit it at the leg's end, observe it;
+    returns the track and the tick at which the observation ends (the dispatch)."""
+    m.start_and_take_off()
+    for _ in range(5):
+        m.tick(sees_fire=True)
+    (track,) = m.loop.tracker.confirmed_tracks()
+    m.tick(scout_at=(*m.scout_task().target_en, ALT))
+    assert m.scout_task().phase == "travel"
+    m.tick(scout_at=(FIRE[0], FIRE[1], ALT), sees_fire=True)
+    assert m.scout_task().phase == "observe"
+    t_obs = m.t
+    while m.t < t_obs + SC.scouts.observe_time_s:
+        m.tick(sees_fire=True)
+    return track, t_obs + SC.scouts.observe_time_s
+
+
+@pytest.mark.parametrize("during_service", [None, "explore"])
+def test_by_default_the_scout_is_free_at_the_hand_over_and_explores_while_the_tanker_serves(during_service):
+    """``during_service`` "explore" (the default, as the learning environment's: paper Sec. V-B):
+    the policy is asked again in the same message as the dispatch, sees the fire being served,
+    and the scout flies its next sweep leg; the sortie ends without it."""
+    from policy.discrete_event import EnvConfig
+    from policy.dispatch import DEFAULT_DURING_SERVICE
+
+    assert DEFAULT_DURING_SERVICE == EnvConfig().during_service == "explore"
+    m = Mission(choices=[0, 1, 0], during_service=during_service)
+    assert m.loop.scouts.during_service == "explore"
+    track, t_dispatch = _exploit_and_observe(m)
+    (dispatch,) = m.decisions("dispatch")
+    assert dispatch["t"] == t_dispatch and dispatch["tanker"] == TID
+    choose = m.decisions("choose")
+    assert len(choose) == 3 and choose[-1]["t"] == t_dispatch and choose[-1]["action"] == "explore"
+    assert len(m.policy.seen) == 3
+    seen = m.policy.seen[2].fires[0]
+    assert seen.track_id == track.id and seen.being_serviced and seen.exploited_count == 1
+    st = m.scout_task()
+    assert st.phase == "explore" and st.task_id is None and st.track_id is None
+    leg = [c for c in m.act.take() if c[0] == "goto"][-1]
+    assert leg[1] == SID and (leg[2], leg[3]) == pytest.approx(st.target_en)
+    assert math.hypot(leg[2] - FIRE[0], leg[3] - FIRE[1]) > m.loop.scouts.reach_m  # away from the fire
+    # the tanker flies the sortie; the scout is not waiting for it
+    task = m.loop.tasks[0]
+    m.feed(TID, m.tanker.mission_ack())
+    m.tick(tanker_mode=PlaneMode.AUTO)
+    m.feed(TID, m.tanker.mission_current(1))
+    m.tick(tanker_mode=PlaneMode.AUTO)
+    m.feed(TID, m.tanker.mission_current(task.releases[0] + 1))
+    assert task.status == "done" and m.scout_task().phase == "explore"
+    assert m.loop.stats.decisions == 3 and m.loop.stats.sorties == 1
+
+
+def test_an_unknown_during_service_is_a_clear_error():
+    with pytest.raises(ValueError, match="'explore', 'hold'"):
+        Mission(choices=[], during_service="loiter")
+
+
 def test_a_scout_whose_heartbeat_is_lost_gets_no_task_while_lost_and_carries_on_when_back():
     m = Mission(choices=[0, 0])
     m.start_and_take_off()
@@ -212,7 +271,7 @@ def test_a_scout_whose_heartbeat_is_lost_gets_no_task_while_lost_and_carries_on_
 
 
 def test_a_lost_tanker_gets_no_task_the_scout_waits_for_it():
-    m = Mission(choices=[1])
+    m = Mission(choices=[1], during_service="hold")
     m.start_and_take_off()
     for _ in range(3):  # explore was not chosen: there is no fire yet, option 0 is all there is
         m.tick(sees_fire=True)
