@@ -16,13 +16,18 @@ machine's last-bit float differences (one changed decision moves them by far mor
 
 Issue 14 renamed that scenario ``paper_v1`` (with ``sartsa_paper_v1.pt``) and made the planner's
 dispatch the environment's default; these numbers are the v1 environment's
-(``policy.discrete_event.LEGACY_ENV``: point-mass dispatch, scout held until T_UB).
+(``policy.discrete_event.LEGACY_ENV``: point-mass dispatch, scout held until T_UB). It also
+retrained the demo checkpoint in the current environment: the tag's demo checkpoint is now
+``sartsa_demo_v1.pt`` (the same file, renamed; docs/results/demo/, scout_battery/ and
+training_demo_v1/ were made with it) and keeps the tag's numbers; the new ``sartsa_demo.pt`` is
+pinned separately (:data:`SHIPPED_DEMO`), in the environment it was trained in.
 """
 
 import pytest
 
 from contracts.scenario import load_scenario
-from policy.discrete_event import LEGACY_ENV
+from policy.api import CHECKPOINT_DIR
+from policy.discrete_event import LEGACY_ENV, EnvConfig
 from policy.evaluate import evaluate
 
 METRICS = ("discounted_reward", "t_find_all_s", "t_extinguish_all_s")
@@ -77,12 +82,42 @@ AT_TAG = {
 }
 
 
+#: The tag's checkpoint where the shipped name now holds another one (spec at the tag -> today's).
+RENAMED = {("demo", "sartsa"): str(CHECKPOINT_DIR / "sartsa_demo_v1.pt")}
+
+#: ``policy/checkpoints/sartsa_demo.pt`` retrained under issue 14's decision flow
+#: (docs/results/training_demo/): the planner's dispatch, the scout free during service
+#: (``EnvConfig()``), 3 trials, seed 1, measured when it was shipped (same trials as above;
+#: myopic for the same worlds in this environment).
+SHIPPED_DEMO = {
+    "sartsa": {
+        "discounted_reward": [58.8238707130962, 52.632002883953035, 57.406263853105635],
+        "t_find_all_s": [865.0744360139671, 430.62408671345065, 448.6060958772334],
+        "t_extinguish_all_s": [1135.8536605394593, 1215.2847214455032, 1091.4586900551872],
+    },
+    "myopic": {
+        "discounted_reward": [58.04188621848649, 48.8309199585529, 59.22246192331389],
+        "t_find_all_s": [933.096755838736, 1138.5029410747068, 606.8247894869667],
+        "t_extinguish_all_s": [1233.7500804419587, 1438.415575856917, 921.0282385539424],
+    },
+}
+
+
 @pytest.mark.parametrize("name", sorted(AT_TAG))
 def test_shipped_checkpoints_and_baselines_give_the_tags_evaluation_numbers(name):
-    specs = list(AT_TAG[name])
-    res = evaluate(load_scenario(name), specs, TRIALS[name], seed=1, quiet=True, env=LEGACY_ENV)
+    specs = {spec: RENAMED.get((name, spec), spec) for spec in AT_TAG[name]}
+    res = evaluate(load_scenario(name), list(specs.values()), TRIALS[name], seed=1, quiet=True, env=LEGACY_ENV)
     assert res["world_seeds"][0] == 20_001_000  # EVAL_SEED_BASE + 1000 * seed, as at the tag
-    for spec in specs:
-        got = res["policies"][spec]["per_trial"]
+    for spec, now in specs.items():
+        got = res["policies"][now]["per_trial"]
         for m in METRICS:
             assert got[m] == pytest.approx(AT_TAG[name][spec][m], rel=1e-9, abs=1e-9), (name, spec, m)
+
+
+def test_the_retrained_demo_checkpoint_evaluates_as_when_it_was_shipped():
+    assert EnvConfig() == EnvConfig(dispatch="planner", during_service="explore")
+    res = evaluate(load_scenario("demo"), list(SHIPPED_DEMO), 3, seed=1, quiet=True, env=EnvConfig())
+    for spec, want in SHIPPED_DEMO.items():
+        got = res["policies"][spec]["per_trial"]
+        for m in METRICS:
+            assert got[m] == pytest.approx(want[m], rel=1e-9, abs=1e-9), (spec, m)
