@@ -6,6 +6,11 @@ seed plus the pooled figures: T_UB coverage (share of finished sorties whose ser
 within their T_UB), drops per sortie and drop accuracy (share of drops whose footprint held a live
 fire), as the mission summary reports them. Used for issue 13's before/after table in
 docs/PLANNER.md; takes about a minute of wall time per seed on a 2-core machine.
+
+``--zenoh-listen ENDPOINT`` is passed to each ground station (default: the ground station's
+``tcp/127.0.0.1:7447``; give another port on a shared machine), ``--log-dir DIR`` keeps the runs'
+logs (MCAP, for ``python -m mission.analyze``; default: a temporary directory, deleted), and
+``--during-service explore|hold`` is the ground station's (default: its own, explore).
 """
 
 from __future__ import annotations
@@ -25,10 +30,10 @@ def _seeds(text: str) -> list[int]:
     return [int(s) for s in text.split(",")]
 
 
-def fly(seed: int, scenario: str, workdir: Path) -> dict:
+def fly(seed: int, scenario: str, workdir: Path, extra: tuple[str, ...] = (), log_dir: Path | None = None) -> dict:
     out = workdir / f"summary-{seed}.json"
     cmd = [sys.executable, "-m", "mission.ground_station", "--sitl", "--scenario", scenario, "--seed", str(seed),
-           "--log-dir", str(workdir / "logs"), "--summary-json", str(out)]
+           "--log-dir", str(log_dir or workdir / "logs"), "--summary-json", str(out), *extra]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
     if r.returncode != 0:
         raise RuntimeError(f"seed {seed}: exit {r.returncode}: {r.stderr[-800:]}")
@@ -61,11 +66,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", default="1-5")
     ap.add_argument("--scenario", default="demo")
     ap.add_argument("--json", default=None, help="also write the summaries here")
+    ap.add_argument("--zenoh-listen", default=None, metavar="ENDPOINT",
+                    help="each ground station's --zenoh-listen (default its own, tcp/127.0.0.1:7447)")
+    ap.add_argument("--log-dir", default=None, help="keep the runs' logs here (default: a temporary directory)")
+    ap.add_argument("--during-service", choices=("explore", "hold"), default=None,
+                    help="the ground station's --during-service (default its own)")
     args = ap.parse_args(argv)
+    extra: tuple[str, ...] = ()
+    if args.zenoh_listen:
+        extra += ("--zenoh-listen", args.zenoh_listen)
+    if args.during_service:
+        extra += ("--during-service", args.during_service)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for s in _seeds(args.seeds):
-            rows.append(fly(s, args.scenario, Path(tmp)))
+            rows.append(fly(s, args.scenario, Path(tmp), extra, Path(args.log_dir) if args.log_dir else None))
             print(f"seed {s}: done", file=sys.stderr)
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1) + "\n")

@@ -47,7 +47,9 @@ TASK: t, tanker, task_id, status ("planned"|"uploaded"|"flying"|"drop"|"done"|"a
     the retardant line's estimated centre and direction (release + throw along the ground track,
     models.aircraft.drop_footprint) - the field to test fires against the drop_length_m x drop_width_m box;
     for "done": service_time_s (dispatch -> last release); for an "aborted" task ended early by the
-    ground station (its tanker lost or sent home): reason and reopened_track_ids (re-planned)
+    ground station (its tanker lost or sent home): reason and reopened_track_ids (re-planned); a
+    sortie ended before its last drop because every fire still to drop on was seen to go out:
+    reason "targets out" (on "done" with the drops made, or "aborted" with none)
 LINK (firefight/link): t, sysid, kind, status ("lost" | "back"), reason (why lost: "no heartbeat", "system_status
     EMERGENCY", "battery failed", "statustext: ...", "disarmed in flight", ...; null for "back"),
     since_t (its last HEARTBEAT for a "no heartbeat" loss, the loss time for a reported failure,
@@ -60,7 +62,8 @@ SUMMARY: t, scenario, policy, seed, time_to_find_all_s, time_to_extinguish_all_s
     vehicles_lost, vehicles_back, reassignments (lost vehicles: docs/GROUND_STATION.md),
     stage_resends, takeoff_retries, clock_jumps_dropped (docs/RELIABILITY.md), scout_battery_swaps
     (scouts sent home on a short battery that took off again with a new one: docs/GROUND_STATION.md),
-    during_service ("explore"|"hold": the ground station's ``--during-service``)
+    during_service ("explore"|"hold": the ground station's ``--during-service``), drops_skipped
+    (planned drops not flown because the team had seen their fires go out: mission/tankers.py)
 
 MCAP log_time = publish_time = the payload's ``t`` (sim time) in ns.
 TRUTH_FIRES: t, n_alive, n_born, n_out, fires: [ {id, e_m, n_m, ve_m_s, vn_m_s, intensity_kw_m,

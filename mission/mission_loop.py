@@ -63,6 +63,7 @@ class MissionLoop:
         self.scouts = ScoutMachine(scenario, self.fleet, self.tracker, self.tankers, policy, planner, actuator, sink,
                                    self.stats, seed=seed, reach_m=reach_m, during_service=during_service)
         self.tankers.on_reopen = lambda tk, ids: self.scouts.reopen(tk.scout, tk.task_id, ids)
+        self.tankers.believed_out = self.believed_out
         self.started = False
         self.resume = None  # mission.resume.ResumeState: applied once the team is started
 
@@ -153,6 +154,14 @@ class MissionLoop:
         for det, track_id in self.detections.flush(self.scouts.looking_poses()):
             self.scouts.note_found(track_id, det.scout_sysid)
         self.sink(topics.KEY_TRACKS, self.tracker.tracks_payload())
+
+    def believed_out(self, track_id: int) -> bool:
+        """The team has seen fire ``track_id`` go out: its track was removed on misses (a
+        scout looked where it burned and saw nothing), not merged into another or dropped as too
+        uncertain."""
+        if self.tracker.track(track_id) is not None:
+            return False
+        return any(tid == track_id and why in ("missed", "out") for _, tid, why in self.tracker.removed)
 
     # ------------------------------------------------------------------ end
     def believed_done(self) -> bool:

@@ -110,4 +110,5 @@ class Scorer:
                 "stage_resends": core.stats.stage_resends, "takeoff_retries": core.stats.takeoff_retries,
                 "scout_battery_swaps": core.stats.scout_battery_swaps,
                 "clock_jumps_dropped": core.stats.clock_jumps_dropped,
+                "drops_skipped": core.stats.drops_skipped,
             }

@@ -28,3 +28,4 @@ class MissionStats:
     takeoff_retries: int = 0  # vehicles started again (arm + take-off) after they stayed disarmed on the ground
     scout_battery_swaps: int = 0  # scouts sent home on a short battery that took off again with a new one
     clock_jumps_dropped: int = 0  # messages whose time_boot_ms jumped implausibly far (mission.vehicle_state)
+    drops_skipped: int = 0  # planned drops not flown: every fire they were for was seen to go out (mission.tankers)

@@ -8,6 +8,12 @@ and reloads, and the tanker rejoins the pool on its "Reloaded" STATUSTEXT (or af
 worst-case time). It reads only the fleet's mirrors (``mission.vehicle_state``) and commands
 through an actuator; each task's progress goes out on ``firefight/tasks/<sysid>``.
 
+A sortie whose remaining drop points are all for fires the team has seen go out (``believed_out``:
+the tracker removed their tracks on misses, e.g. an earlier drop of another sortie put the fire
+out while a scout looked) is ended there (``done`` with the drops made, else ``aborted``;
+``reason`` "targets out") and the tanker staged with the loads it kept: it does not drop
+retardant on a fire known to be out (counted in ``MissionStats.drops_skipped``).
+
 Lost tankers (``mission.vehicle_state.FleetState``: silent or reporting a failure): an open
 task of a lost tanker is ended ``aborted`` (``reason`` "tanker lost") and its unreleased drop
 points' tracks go to ``on_reopen(task, track_ids)`` (the scouts re-plan them with another
@@ -112,6 +118,9 @@ class TankerMachine:
         #: ``(task, track_ids)`` of a task ended before all its drops (tanker lost, sent home):
         #: the mission loop points it at the scouts, which re-plan those tracks.
         self.on_reopen: Callable[[TankerTask, list[int]], None] | None = None
+        #: ``track_id -> bool``: the team has seen that fire go out (the mission loop: the tracker
+        #: removed the track on misses). None: never (a sortie is flown to its end).
+        self.believed_out: Callable[[int], bool] | None = None
 
     def __contains__(self, sysid: int) -> bool:
         return sysid in self.tankers
@@ -222,6 +231,16 @@ class TankerMachine:
             self._record_drop(tk, v)
         if tk.drops_done == len(tk.releases) or not auto:
             self._finish_task(tk, "done" if tk.drops_done else "aborted")
+        elif self._rest_believed_out(tk):  # no retardant on fires known to be out: home to staging
+            self.stats.drops_skipped += len(tk.releases) - tk.drops_done
+            self._finish_task(tk, "done" if tk.drops_done else "aborted", reason="targets out")
+
+    def _rest_believed_out(self, tk: TankerTask) -> bool:
+        """Every fire of the sortie's drop points still to come has been seen to go out."""
+        if self.believed_out is None:
+            return False
+        ids = {i for p in list(tk.points)[tk.drops_done:len(tk.releases)] for i in getattr(p, "track_ids", ())}
+        return bool(ids) and all(self.believed_out(i) for i in ids)
 
     # ------------------------------------------------------------------ lost, back, home
     def _reopen(self, tk: TankerTask, reason: str) -> list[int]:
@@ -345,9 +364,8 @@ class TankerMachine:
                               "drop_n_m": v.n_m, "heading_deg": v.heading_deg, **rel})
         self.publish_task(tk, drop_e_m=v.e_m, drop_n_m=v.n_m, heading_deg=v.heading_deg, **rel)
 
-    def _finish_task(self, tk: TankerTask, status: str) -> None:
+    def _finish_task(self, tk: TankerTask, status: str, **extra) -> None:
         tk.status, tk.done_t = status, self.fleet.t_s
-        extra = {}
         if status == "done":
             end = tk.last_drop_t if tk.last_drop_t is not None else self.fleet.t_s
             extra["service_time_s"] = end - tk.dispatched_t

@@ -298,3 +298,31 @@ def test_a_lost_tanker_gets_no_task_the_scout_waits_for_it():
     assert len(m.planner.requests) == 1 and m.planner.requests[0][1] == [TID]
     assert [c[1] for c in m.act.take() if c[0] == "fly_mission"] == [TID]
     assert m.scout_task().phase == "watch"
+
+
+def test_a_sortie_whose_fire_is_seen_to_go_out_is_ended_before_its_drop_and_keeps_its_load():
+    """The scout looks where the fire burned and sees nothing: the tracker removes the track on
+    misses, and the tanker flying to it is sent back to staging without dropping (its load kept);
+    the task ends "aborted" (no drop made) with reason "targets out"."""
+    m = Mission(choices=[0, 1, 0])
+    track, _ = _exploit_and_observe(m)
+    task = m.loop.tasks[0]
+    m.feed(TID, m.tanker.mission_ack())
+    m.tick(tanker_mode=PlaneMode.AUTO)
+    m.feed(TID, m.tanker.mission_current(1))
+    assert task.status == "flying" and not m.loop.believed_out(track.id)
+    m.act.take()
+    for _ in range(10):  # over the fire, nothing seen: it is out
+        m.tick(scout_at=(FIRE[0], FIRE[1], ALT), tanker_mode=PlaneMode.AUTO)
+        if m.loop.tracker.track(track.id) is None:
+            break
+    assert m.loop.tracker.track(track.id) is None and m.loop.believed_out(track.id)
+    m.tick(tanker_mode=PlaneMode.AUTO)  # the tanker's next message: its sortie ends
+    assert (task.status, task.drops_done) == ("aborted", 0)
+    last = m.bus.on(topics.key_tasks(TID))[-1]
+    assert (last["status"], last["reason"]) == ("aborted", "targets out")
+    assert [c[:2] for c in m.act.take() if c[0] == "stage"] == [("stage", TID)]
+    assert m.loop.tankers.tankers[TID].loads_left == SC.tankers.capacity_drops
+    assert m.loop.stats.drops_skipped == 1 and m.loop.stats.drops == 0
+    # a track merged into another (the fire burns on under another id) is not "out"
+    assert not m.loop.believed_out(track.id + 1000)
