@@ -49,10 +49,12 @@ def table(rows: list[dict]) -> str:
                      f"{_f(d['t_ub_coverage'])} | {_f(d['drop_accuracy'])} |")
     sorties = sum(d["sorties"] for d in rows)
     drops = sum(d["drops"] for d in rows)
-    cov = [d["t_ub_coverage"] * d["sorties"] for d in rows if d["t_ub_coverage"] is not None]
+    # over the sorties the coverage counts (finished, with a drop); older summaries: all sorties
+    n_cov = [d.get("t_ub_sorties", d["sorties"]) for d in rows if d["t_ub_coverage"] is not None]
+    cov = [d["t_ub_coverage"] * n for d, n in zip((d for d in rows if d["t_ub_coverage"] is not None), n_cov)]
     acc = [d["drop_accuracy"] * d["drops"] for d in rows if d["drop_accuracy"] is not None]
     lines.append(f"| all | {sum(d['fires_out'] for d in rows)}/{sum(d['fires_total'] for d in rows)} | | {sorties} | "
-                 f"{drops} | {drops / max(sorties, 1):.2f} | {sum(cov) / max(sorties, 1):.3f} (sortie-weighted) | "
+                 f"{drops} | {drops / max(sorties, 1):.2f} | {sum(cov) / max(sum(n_cov), 1):.3f} (sortie-weighted) | "
                  f"{sum(acc) / max(drops, 1):.3f} (drop-weighted) |")
     return "\n".join(lines)
 

@@ -58,7 +58,8 @@ LINK (firefight/link): t, sysid, kind, status ("lost" | "back"), reason (why los
 SUMMARY: t, scenario, policy, seed, time_to_find_all_s, time_to_extinguish_all_s, discounted_reward,
     sorties, drops, t_ub_coverage, drop_accuracy, decision_latency_p50_ms, decision_latency_p99_ms,
     fires_total, fires_out, finished (bool), reason,
-    plus service_minus_t_ub_median_s, decisions, explore, exploit, detections, truth_samples,
+    plus service_minus_t_ub_median_s, t_ub_sorties (the finished sorties with a drop that
+    t_ub_coverage is over), decisions, explore, exploit, detections, truth_samples,
     vehicles_lost, vehicles_back, reassignments (lost vehicles: docs/GROUND_STATION.md),
     stage_resends, takeoff_retries, clock_jumps_dropped (docs/RELIABILITY.md), scout_battery_swaps
     (scouts sent home on a short battery that took off again with a new one: docs/GROUND_STATION.md),

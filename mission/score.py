@@ -97,7 +97,7 @@ class Scorer:
                 "t": max(core.t_s, self.t_last), "scenario": self.sc.name, "policy": policy_name, "seed": int(seed),
                 "time_to_find_all_s": self.t_found_all, "time_to_extinguish_all_s": self.t_out_all,
                 "discounted_reward": self.discounted_reward(), "sorties": core.stats.sorties, "drops": core.stats.drops,
-                "t_ub_coverage": (sum(cover) / len(cover)) if cover else None,
+                "t_ub_coverage": (sum(cover) / len(cover)) if cover else None, "t_ub_sorties": len(cover),
                 "service_minus_t_ub_median_s": float(np.median(excess)) if excess else None,
                 "drop_accuracy": (sum(hits) / len(hits)) if hits else None,
                 "decision_latency_p50_ms": float(np.percentile(lat, 50)) if lat.size else None,
