@@ -47,10 +47,12 @@ _STEP_TYPES = frozenset({"GLOBAL_POSITION_INT", "MISSION_CURRENT", "MISSION_ITEM
 
 class MissionLoop:
     """See the module docstring. ``policy`` has ``act(inp, rng) -> int`` and a ``name``; ``planner``
-    is a ``mission.planning.PlannerBridge``."""
+    is a ``mission.planning.PlannerBridge``; ``during_service``: the scout after its hand-over
+    (``policy.dispatch.DURING_SERVICE``; None = ``DEFAULT_DURING_SERVICE``, "explore")."""
 
     def __init__(self, scenario, policy, actuator: Actuator, sink: Callable[[str, dict], None], *,
-                 seed: int = 0, planner=None, window_s: float = 1.0, reach_m: float = 6.0):
+                 seed: int = 0, planner=None, window_s: float = 1.0, reach_m: float = 6.0,
+                 during_service: str | None = None):
         self.sc = scenario
         self.sink = sink
         self.fleet = FleetState(LocalFrame.from_site(scenario.site))
@@ -59,8 +61,9 @@ class MissionLoop:
         self.detections = DetectionWindows(self.tracker, window_s, self.stats)
         self.tankers = TankerMachine(scenario, self.fleet, actuator, sink, self.stats)
         self.scouts = ScoutMachine(scenario, self.fleet, self.tracker, self.tankers, policy, planner, actuator, sink,
-                                   self.stats, seed=seed, reach_m=reach_m)
+                                   self.stats, seed=seed, reach_m=reach_m, during_service=during_service)
         self.tankers.on_reopen = lambda tk, ids: self.scouts.reopen(tk.scout, tk.task_id, ids)
+        self.tankers.believed_out = self.believed_out
         self.started = False
         self.resume = None  # mission.resume.ResumeState: applied once the team is started
 
@@ -151,6 +154,14 @@ class MissionLoop:
         for det, track_id in self.detections.flush(self.scouts.looking_poses()):
             self.scouts.note_found(track_id, det.scout_sysid)
         self.sink(topics.KEY_TRACKS, self.tracker.tracks_payload())
+
+    def believed_out(self, track_id: int) -> bool:
+        """The team has seen fire ``track_id`` go out: its track was removed on misses (a
+        scout looked where it burned and saw nothing), not merged into another or dropped as too
+        uncertain."""
+        if self.tracker.track(track_id) is not None:
+            return False
+        return any(tid == track_id and why in ("missed", "out") for _, tid, why in self.tracker.removed)
 
     # ------------------------------------------------------------------ end
     def believed_done(self) -> bool:
