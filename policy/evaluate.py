@@ -326,6 +326,7 @@ def write_sweep_report(sw: dict, out_dir: Path, command: str) -> Path:
            "exploration": "paper Table III: 69.97 +- 6.12 / 61.46 +- 7.34 / 68.21 +- 7.95; training ~1.8-1.9 s/ep",
            "scalability": "paper Fig. 9 (bar chart, values not tabulated)"}[name]
     L += ["", f"Published reference: {ref}.", ""]
+    out_dir.mkdir(parents=True, exist_ok=True)  # a fresh --report directory: the rows took hours to make
     path = out_dir / f"SWEEP_{name.upper()}.md"
     path.write_text("\n".join(L) + "\n")
     return path

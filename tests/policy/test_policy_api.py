@@ -11,7 +11,7 @@ from policy import PolicyError, load_policy
 from policy.api import DEFAULT_CHECKPOINT
 from policy.baselines import CoopGreedy, EpsilonGreedy, Myopic
 from policy.discrete_event import FirefightCore
-from policy.evaluate import add_stats, evaluate, run_sweep, write_report
+from policy.evaluate import add_stats, evaluate, run_sweep, write_report, write_sweep_report
 from policy.evaluate import main as evaluate_main
 from policy.stats import compare_groups, holm
 from policy.train import main as train_main
@@ -102,6 +102,11 @@ def test_sweep_code_path_runs(tmp_path):
     sw = run_sweep(load_scenario("test"), "fov", trials=2, seed=0, episodes=2, out_dir=tmp_path, quiet=True)
     assert [r["config"] for r in sw["rows"]] == ["FOV 1x1", "FOV 3x3", "FOV 5x5"]
     assert all(r["train_s_per_episode"] > 0 and r["prediction_s_per_episode"] >= 0 for r in sw["rows"])
+    # the report goes into a --report directory that does not exist yet (it used to fail there, after the
+    # rows had been trained and evaluated)
+    path = write_sweep_report(sw, tmp_path / "new" / "report", "python -m policy.evaluate --sweep fov")
+    table = [ln for ln in path.read_text().splitlines() if ln.startswith("| FOV")]
+    assert [ln.split(" | ")[0] for ln in table] == ["| FOV 1x1", "| FOV 3x3", "| FOV 5x5"]
 
 
 def test_epsilon_greedy_frequencies():
