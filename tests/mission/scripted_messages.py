@@ -4,7 +4,8 @@ Each builder encodes a message with the project dialect as the vehicle ``sysid``
 packs it to wire bytes and parses it back: the object a test feeds is what the ground station's
 receiver would hand over (integer lat/lon in 1e-7 degrees, velocities in cm/s, text as sent).
 :class:`Bus` records what the machines publish (``mission.actuator.RecordingActuator`` what they command);
-``fallen_throw_m`` and ``bank_limited_radius_m`` are the by-hand references the tests check against.
+``fallen_throw_m`` and ``bank_limited_radius_m`` are the by-hand references the tests check against;
+:class:`RecordingPlanner` stands in for the planner where the dispatch, not the plan, is the subject.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from contracts.dialect import mavlink
 from contracts.vehicle import CopterMode, PlaneMode
 from models.camera import measure
 from models.geo import LocalFrame
+from planner.types import Allocation, DropPoint, WaypointPlan
 
 G = 9.80665
 _CUSTOM_MODE_ENABLED = 1
@@ -109,3 +111,20 @@ def fallen_throw_m(v0: float, h: float, tau: float = 1.2, dt: float = 1e-4) -> f
 def bank_limited_radius_m(tankers) -> float:
     """The coordinated level turn at cruise and the bank limit, ``v^2 / (g tan(bank))``."""
     return tankers.cruise_speed_m_s ** 2 / (G * math.tan(math.radians(tankers.bank_max_deg)))
+
+
+class RecordingPlanner:
+    """Answers every dispatch request with one drop point on the fire, flown east, bound ``t_ub_s``."""
+
+    def __init__(self, t_ub_s: float):
+        self.t_ub_s = t_ub_s
+        self.requests = []
+
+    def plan(self, track, free_tankers, tracker, tankers):
+        self.requests.append((track.id, list(free_tankers)))
+        e, n = map(float, track.position_m)
+        pt = DropPoint(e_m=e, n_m=n, track_ids=(track.id,), arrival_bound_s=self.t_ub_s, teb=0.7,
+                       heading_rad=math.pi / 2)
+        plan = WaypointPlan(points=(pt,), t_ub_s=self.t_ub_s, guarantee=0.95, cut_reason=None, order=(track.id,),
+                            path_length_m=4000.0, tanker_id=free_tankers[0])
+        return Allocation(tanker_id=free_tankers[0], plan=plan, tried=())

@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 import pytest
-from scripted_messages import Bus, VehicleScript
+from scripted_messages import Bus, RecordingPlanner, VehicleScript
 
 from contracts import topics
 from contracts.dialect import mavlink
@@ -26,7 +26,6 @@ from mission.mission_loop import MissionLoop
 from mission.tankers import TANKER_HOME_BATTERY_PCT
 from mission.vehicle_state import FAILURE_TEXT_HOLD_S, HEARTBEAT_TIMEOUT_S, FleetState
 from models.geo import LocalFrame
-from planner.types import Allocation, DropPoint, WaypointPlan
 from policy.coverage import coverage_path
 
 SC = load_scenario("test", **{"scouts.count": 2, "tankers.count": 2})
@@ -67,24 +66,11 @@ class ExplorePolicy:
         return 0
 
 
-class RecordingPlanner:
-    def __init__(self):
-        self.requests = []
-
-    def plan(self, track, free_tankers, tracker, tankers):
-        self.requests.append((track.id, list(free_tankers)))
-        e, n = map(float, track.position_m)
-        pt = DropPoint(e_m=e, n_m=n, track_ids=(track.id,), arrival_bound_s=200.0, teb=0.7, heading_rad=math.pi / 2)
-        plan = WaypointPlan(points=(pt,), t_ub_s=200.0, guarantee=0.95, cut_reason=None, order=(track.id,),
-                            path_length_m=4000.0, tanker_id=free_tankers[0])
-        return Allocation(tanker_id=free_tankers[0], plan=plan, tried=())
-
-
 class Team:
     """The loop and four scripted vehicles; ``tick`` is one sim second of their messages."""
 
     def __init__(self, during_service=None):
-        self.policy, self.planner = ExplorePolicy(), RecordingPlanner()
+        self.policy, self.planner = ExplorePolicy(), RecordingPlanner(200.0)
         self.act, self.bus = RecordingActuator(), Bus()
         self.loop = MissionLoop(SC, self.policy, self.act, self.bus, seed=0, planner=self.planner,
                                 during_service=during_service)

@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 import pytest
-from scripted_messages import Bus, VehicleScript, bank_limited_radius_m
+from scripted_messages import Bus, RecordingPlanner, VehicleScript, bank_limited_radius_m
 
 from contracts import topics
 from contracts.scenario import load_scenario
@@ -24,7 +24,6 @@ from mission.explore_legs import SweepPlan
 from mission.mission_loop import MissionLoop
 from mission.vehicle_state import HEARTBEAT_TIMEOUT_S
 from models.geo import LocalFrame
-from planner.types import Allocation, DropPoint, WaypointPlan
 
 SC = load_scenario("test")
 FRAME = LocalFrame.from_site(SC.site)
@@ -46,26 +45,11 @@ class ScriptedPolicy:
         return self.choices.pop(0)
 
 
-class RecordingPlanner:
-    """Answers every dispatch request with one drop point on the fire, flown east."""
-
-    def __init__(self):
-        self.requests = []
-
-    def plan(self, track, free_tankers, tracker, tankers):
-        self.requests.append((track.id, list(free_tankers)))
-        e, n = map(float, track.position_m)
-        pt = DropPoint(e_m=e, n_m=n, track_ids=(track.id,), arrival_bound_s=T_UB, teb=0.7, heading_rad=math.pi / 2)
-        plan = WaypointPlan(points=(pt,), t_ub_s=T_UB, guarantee=0.95, cut_reason=None, order=(track.id,),
-                            path_length_m=4000.0, tanker_id=free_tankers[0])
-        return Allocation(tanker_id=free_tankers[0], plan=plan, tried=())
-
-
 class Mission:
     """The loop and the two vehicles' scripts; ``tick`` is one sim second of their messages."""
 
     def __init__(self, choices, during_service=None):
-        self.policy, self.planner = ScriptedPolicy(choices), RecordingPlanner()
+        self.policy, self.planner = ScriptedPolicy(choices), RecordingPlanner(T_UB)
         self.act, self.bus = RecordingActuator(), Bus()
         self.loop = MissionLoop(SC, self.policy, self.act, self.bus, seed=0, planner=self.planner,
                                 during_service=during_service)
