@@ -115,13 +115,10 @@ def main(n_pred: int, n_train: int) -> dict:
 def pieces() -> str:
     """Per-decision CPU time of the prediction path's pieces (this tree's code only), in a hot loop over
     the recorded decisions of three greedy `paper` episodes (min of 5 passes): ``... pieces``."""
-    import itertools
-
     from contracts.scenario import load_scenario
     from policy.api import load_policy
     from policy.discrete_event import FirefightCore
-    from policy.encoding import _FIRE_COLS, _GET
-    from policy.relative import _TK_GET, _encode_v2
+    from policy.relative import _NO_PLANNER, _encode_v2
     from policy.sartsa import featurize_for
 
     torch.set_num_threads(1)
@@ -133,15 +130,8 @@ def pieces() -> str:
             inp = core.observation_input()
             inps.append(inp)
             core.step(pol.act(inp, rng))
-    enc, k = pol.net._fast_encoder, len(_FIRE_COLS)
-
-    def rows(i):
-        n = len(i.fires)
-        return (np.fromiter(itertools.chain.from_iterable(map(_GET, i.fires)), float, k * n).reshape(n, k),
-                np.fromiter(itertools.chain.from_iterable(i.scouts_e_n), float, 2 * len(i.scouts_e_n)).reshape(-1, 2),
-                np.fromiter(itertools.chain.from_iterable(map(_TK_GET, i.tankers)), float,
-                            6 * len(i.tankers)).reshape(-1, 6))
-
+    enc = pol.net._fast_encoder
+    rows = enc.rows  # the encoder's own step: fire, scout and tanker rows -> arrays
     pre = [(*rows(i), i) for i in inps]
     feats = [featurize_for(pol.net, i, pol.team) for i in inps]
     parts = [
@@ -149,8 +139,8 @@ def pieces() -> str:
         ("`featurize_for` (encoder, with the T_UB column)", lambda i: featurize_for(pol.net, i, pol.team), inps),
         (". . fire, scout and tanker rows -> arrays (`np.fromiter`)", rows, inps),
         (". . the compiled kernel `_encode_v2` (maps, features, T_UB of every tanker x fire pair)",
-         lambda p: _encode_v2(p[0], p[1], p[2], p[3].agent_index, float(p[3].t_s), float(p[3].explore_progress),
-                              enc.fconst, enc.iconst, enc.pconst, True), pre),
+         lambda p: _encode_v2(p[0], p[1], p[2], p[4].agent_index, float(p[4].t_s), float(p[4].explore_progress),
+                              enc.fconst, enc.iconst, enc.pconst if p[3] else _NO_PLANNER, p[3]), pre),
         ("compiled Q of all candidates (`NumpyQ.q_all`)",
          lambda f: pol._q.q_all(f.obs_index, f.obs_value, f.g, f.cells, f.f), feats),
     ]

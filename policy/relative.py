@@ -174,24 +174,29 @@ class FastEncoderV2:
         self.pconst = planner_constants(team) if team.planner is not None else None
         self.n_obs = grid.n_obs  # every observation index is below this (coarse cells are clipped onto the map)
 
-    def __call__(self, inp: ObservationInput):
+    def rows(self, inp: ObservationInput) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+        """The kernel's inputs: fire, scout and tanker rows as arrays, and whether the service
+        column is the planner's bound (tankers with a pose: issue 14's first-point bound,
+        ``policy.durations.planner_bound_nb`` inside the kernel) or the point-mass Case-2 one."""
         n = len(inp.fires)
         k = len(_FIRE_COLS)  # the kernel reads these columns by position
         a = np.fromiter(itertools.chain.from_iterable(map(_GET, inp.fires)), float, k * n).reshape(n, k)
         sc = np.fromiter(itertools.chain.from_iterable(inp.scouts_e_n), float, 2 * len(inp.scouts_e_n)).reshape(-1, 2)
         tankers = inp.tankers
-        # Tankers with a pose: the service column is the planner's first-point bound (issue 14),
-        # policy.durations.planner_bound_nb inside the kernel; else the point-mass Case-2 bound.
         planner = self.pconst is not None and all(t.heading_rad is not None for t in tankers)
         tk = np.fromiter(itertools.chain.from_iterable(map(_TK_GET if planner else _TK_GET_NO_POSE, tankers)), float,
                          6 * len(tankers)).reshape(-1, 6)
+        return a, sc, tk, planner
+
+    def __call__(self, inp: ObservationInput):
+        a, sc, tk, planner = self.rows(inp)
         *out, n_search = _encode_v2(a, sc, tk, inp.agent_index, float(inp.t_s), float(inp.explore_progress),
                                     self.fconst, self.iconst, self.pconst if planner else _NO_PLANNER, planner)
         if n_search:  # rare: a tanker's leg needs the heading search (plain Python); the whole column again
             pe, pn = inp.scouts_e_n[inp.agent_index]
             travel = np.hypot(a[:, 0] - pe, a[:, 1] - pn) / self.team.scout_speed_m_s
             ready = float(inp.t_s) + travel + self.team.observe_time_s
-            serv = planner_service_bounds_fast(tankers, a[:, 0], a[:, 1], a[:, 5], a[:, 6], ready, self.team,
+            serv = planner_service_bounds_fast(inp.tankers, a[:, 0], a[:, 1], a[:, 5], a[:, 6], ready, self.team,
                                                self.pconst)
             out[4][1:, 7] = (np.minimum(serv, 3600.0) / 100.0).astype(np.float32)
         return out
