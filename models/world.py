@@ -193,8 +193,8 @@ class FireWorld:
         self.t_s = 0.0
         self._spots: dict[int, _Spot] = {}
         self._alive: dict[int, _Spot] = {}  # the live subset of _spots, in the same (id) order
-        self._alive_version = 0  # bumped whenever a spot is born or dies
-        self._alive_cols: tuple | None = None  # (version, ids, [q0x q0y vx vy t_stop born_t] rows) of _alive
+        #: (ids, [q0x q0y vx vy t_stop born_t] rows) of _alive; None after a birth or a death
+        self._alive_cols: tuple[np.ndarray, np.ndarray] | None = None
         self._next_id = 0
         self._heap: list[tuple[float, int, int, int, int]] = []  # (t, kind, id, version, seq)
         self._seq = 0
@@ -247,7 +247,7 @@ class FireWorld:
         )
         self._spots[sid] = sp
         self._alive[sid] = sp
-        self._alive_version += 1
+        self._alive_cols = None
         self.events.append(FireEvent(t, "ignite", sid, detail, float(i0)))
         if c.spotting_rate_per_s > 0:
             sp.next_spot_t = t + sp.rng.exponential(1.0 / c.spotting_rate_per_s)
@@ -290,7 +290,7 @@ class FireWorld:
     def _kill(self, sp: _Spot, t: float, cause: str) -> None:
         sp.alive = False
         del self._alive[sp.id]
-        self._alive_version += 1
+        self._alive_cols = None
         sp.died_t = t
         sp.version += 1
         self.n_out += 1
@@ -379,14 +379,13 @@ class FireWorld:
 
     def positions(self, exclude=()) -> tuple[np.ndarray, np.ndarray]:
         """``(ids, xy)`` of the live spots at the current time, leaving out the ids in ``exclude``."""
-        cols = self._alive_cols
-        if cols is None or cols[0] != self._alive_version:  # the motion columns change only at births and deaths
+        if self._alive_cols is None:  # the motion columns change only at births and deaths
             sps = self._alive.values()
-            cols = self._alive_cols = (
-                self._alive_version, np.array([sp.id for sp in sps], dtype=int),
+            self._alive_cols = (
+                np.array([sp.id for sp in sps], dtype=int),
                 np.array([(sp.q0[0], sp.q0[1], sp.v[0], sp.v[1], sp.t_stop, sp.born_t) for sp in sps],
                          dtype=float).reshape(-1, 6))
-        _, ids, m = cols
+        ids, m = self._alive_cols
         dt = np.minimum(self.t_s, m[:, 4]) - m[:, 5]  # _Spot.position, over all live spots at once
         xy = np.empty((len(ids), 2))
         xy[:, 0] = m[:, 0] + m[:, 2] * dt
