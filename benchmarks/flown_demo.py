@@ -22,6 +22,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from policy.dispatch import DURING_SERVICE
+
 
 def _seeds(text: str) -> list[int]:
     if "-" in text:
@@ -49,12 +51,13 @@ def table(rows: list[dict]) -> str:
                      f"{_f(d['t_ub_coverage'])} | {_f(d['drop_accuracy'])} |")
     sorties = sum(d["sorties"] for d in rows)
     drops = sum(d["drops"] for d in rows)
-    # over the sorties the coverage counts (finished, with a drop); older summaries: all sorties
-    n_cov = [d.get("t_ub_sorties", d["sorties"]) for d in rows if d["t_ub_coverage"] is not None]
-    cov = [d["t_ub_coverage"] * n for d, n in zip((d for d in rows if d["t_ub_coverage"] is not None), n_cov)]
+    # (coverage, the sorties it counts: finished, with a drop; older summaries: all sorties) per run
+    cov_n = [(d["t_ub_coverage"], d.get("t_ub_sorties", d["sorties"])) for d in rows if d["t_ub_coverage"] is not None]
+    n_cov = sum(n for _, n in cov_n)
+    coverage = sum(c * n for c, n in cov_n) / max(n_cov, 1)
     acc = [d["drop_accuracy"] * d["drops"] for d in rows if d["drop_accuracy"] is not None]
     lines.append(f"| all | {sum(d['fires_out'] for d in rows)}/{sum(d['fires_total'] for d in rows)} | | {sorties} | "
-                 f"{drops} | {drops / max(sorties, 1):.2f} | {sum(cov) / max(sum(n_cov), 1):.3f} (sortie-weighted) | "
+                 f"{drops} | {drops / max(sorties, 1):.2f} | {coverage:.3f} (sortie-weighted) | "
                  f"{sum(acc) / max(drops, 1):.3f} (drop-weighted) |")
     return "\n".join(lines)
 
@@ -71,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--zenoh-listen", default=None, metavar="ENDPOINT",
                     help="each ground station's --zenoh-listen (default its own, tcp/127.0.0.1:7447)")
     ap.add_argument("--log-dir", default=None, help="keep the runs' logs here (default: a temporary directory)")
-    ap.add_argument("--during-service", choices=("explore", "hold"), default=None,
+    ap.add_argument("--during-service", choices=DURING_SERVICE, default=None,
                     help="the ground station's --during-service (default its own)")
     args = ap.parse_args(argv)
     extra: tuple[str, ...] = ()
