@@ -54,17 +54,17 @@ def _nearest(e: float, n: float, fires: list, within_m: float = math.inf):
 def drop_misses(run_dir: str | Path) -> tuple[int, list[dict]]:
     """(drops, one dict per missed drop) of one run's log."""
     from mission.logread import read_run
+    from mission.score import drop_hit
 
     log = read_run(run_dir)
     snaps = log.topic("/truth/fires")
     events = [p for _, p in log.topic("/truth/events")]
     out_t = {e["spot_id"]: float(e["t"]) for e in events if e.get("kind") == "out"}
-    drop_ev = [e for e in events if e.get("kind") == "drop" and e.get("spot_id") is not None]
     drops = [(t, p) for t, p in log.tasks() if p.get("status") == "drop"]
     tracks = log.topic("/tracks")
     misses = []
     for t, p in drops:
-        if any(abs(float(e["t"]) - t) <= 1.0 for e in drop_ev):
+        if drop_hit(events, t):  # the summary's hit rule
             continue
         pt = p["points"][p["drops_done"] - 1]
         rel_t = float(p.get("release_t_s", t))

@@ -24,7 +24,14 @@ import numpy as np
 from models.reward import RewardRule, truth_history
 from models.reward import discounted_reward as reward_of
 
-__all__ = ["Scorer"]
+__all__ = ["Scorer", "drop_hit"]
+
+
+def drop_hit(events, t_s: float) -> bool:
+    """Did the referee's ``drop`` events (each names a spot a footprint hit) report a hit for a
+    release at ``t_s``? Matched by time, one sim second either way."""
+    return any(e.get("kind") == "drop" and e.get("spot_id") is not None and abs(float(e.get("t", -1e9)) - t_s) <= 1.0
+               for e in events)
 
 
 class Scorer:
@@ -78,9 +85,7 @@ class Scorer:
         every spot a footprint hit; matched by time, one sim second either way)."""
         if not self.snapshots and not self.events:
             return None
-        t = float(drop["t"])
-        return any(e.get("kind") == "drop" and e.get("spot_id") is not None and abs(float(e.get("t", -1e9)) - t) <= 1.0
-                   for e in self.events)
+        return drop_hit(self.events, float(drop["t"]))
 
     def summary(self, core, policy_name: str, seed: int, finished: bool, reason: str) -> dict:
         with self._lock:
