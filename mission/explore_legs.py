@@ -52,6 +52,11 @@ class SweepPlan:
         c = self.chunks[k].cells[i % self.chunks[k].m]
         return (c.astype(float) + 0.5) * self.cell_m
 
+    def resume_point(self, k: int) -> tuple[float, float]:
+        """Where scout ``k``'s sweep continues (its cursor's cell centre, ENU m)."""
+        e, n = self._xy(k, self.cursor[k])
+        return float(e), float(n)
+
     def progress(self, k: int) -> float:
         return self.cursor[k] / max(self.chunks[k].m, 1)
 

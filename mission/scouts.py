@@ -306,11 +306,18 @@ class ScoutMachine:
                                       heading_rad=math.atan2(v.ve_m_s, v.vn_m_s) % (2 * math.pi),
                                       battery_left_s=left_s))  # the planner's view (policy.dispatch)
         k = team.index(sid)
+        on_sweep = k < len(self.sweep.chunks)
+        me = self.fleet.views[sid]
+        back_s = 0.0  # the flight back to where this scout's sweep continues (the policy's explore cost)
+        if on_sweep:
+            re, rn = self.sweep.resume_point(k)
+            back_s = math.hypot(me.e_m - re, me.n_m - rn) / self.sc.scouts.cruise_speed_m_s
         return ObservationInput(
             t_s=self.fleet.t_s, map=self.map, fires=tuple(fires),
             scouts_e_n=tuple((self.fleet.views[s].e_m, self.fleet.views[s].n_m) for s in team),
             tankers=tuple(tankers), agent_index=k,
-            explore_progress=self.sweep.progress(k) if k < len(self.sweep.chunks) else 0.0)
+            explore_progress=self.sweep.progress(k) if on_sweep else 0.0,
+            explore_return_s=back_s if math.isfinite(back_s) else 0.0)
 
     def _decide(self, sid: int) -> None:
         """The idle moment: ask the policy, fly the explore leg or to the chosen fire."""

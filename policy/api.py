@@ -17,10 +17,10 @@ import numpy as np
 import torch
 
 from .durations import TeamModel
-from .encoding import KnownFire, MapSpec, ObservationInput, TankerInfo
+from .encoding import KnownFire, MapSpec, ObservationInput, TankerInfo, allowed_options
 from .qnet import FactoredQNet, NumpyQ
 from .relative import ENCODER
-from .sartsa import CREDITS, featurize_for
+from .sartsa import CREDITS, featurize_for, greedy_action
 
 __all__ = ["PolicyError", "SartsaPolicy", "load_policy", "save_checkpoint", "load_checkpoint",
            "DEFAULT_CHECKPOINT", "CHECKPOINT_DIR", "POLICY_NAMES"]
@@ -87,9 +87,14 @@ class SartsaPolicy:
         # point-mass service feature: give it tankers without a pose, wherever it runs.
         env = self.meta.get("env_config")
         self.planner_features = env is None or env.get("dispatch") == "planner"
+        # the learner's options it was trained with (issue 14's ablation; absent = off, as before them)
+        tc = self.meta.get("train_config", {})
+        self.mask_serviced = bool(tc.get("mask_serviced", False))
+        self.explore_return = bool(tc.get("explore_return", False))
         self._q = NumpyQ(net)
         self.n_cells = net.n_cells
         self.last_q_values: np.ndarray | None = None
+        self._last_features = None
         self._warm_up()
 
     def _warm_up(self) -> None:
@@ -104,13 +109,16 @@ class SartsaPolicy:
         except PolicyError:  # a non-square map: the first real decision compiles instead
             pass
 
+    def _features(self, inp: ObservationInput):
+        return featurize_for(self.net, inp, self.team, self.explore_return)
+
     def q_values(self, inp: ObservationInput) -> np.ndarray:
         if inp.map.n_cells != self.n_cells:
             raise PolicyError(f"policy was trained on {self.n_cells} cells, the map has {inp.map.n_cells}")
         if not self.planner_features and any(tk.heading_rad is not None for tk in inp.tankers):
             inp = dataclasses.replace(inp, tankers=tuple(dataclasses.replace(tk, heading_rad=None)
                                                          for tk in inp.tankers))
-        f = featurize_for(self.net, inp, self.team)
+        f = self._last_features = self._features(inp)
         # every index is < the encoder's n_obs (policy.relative): look only when the net has fewer inputs
         if (self.net._fast_encoder.n_obs > self.net.n_obs and len(f.obs_index)
                 and int(f.obs_index.max()) >= self.net.n_obs):  # same cell count, other map shape
@@ -120,7 +128,9 @@ class SartsaPolicy:
     def act(self, inp: ObservationInput, rng: np.random.Generator) -> int:
         q = self.q_values(inp)
         self.last_q_values = q  # the ground station publishes these with each decision
-        return int(np.argmax(q))
+        if not self.mask_serviced:
+            return int(np.argmax(q))
+        return greedy_action(q, allowed_options(self._last_features.f, True))
 
 
 def load_policy(spec: str, scenario):

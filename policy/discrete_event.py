@@ -245,6 +245,7 @@ class FirefightCore:
             scouts_e_n=tuple(self.scout_pos),
             tankers=self.tanker_infos(),
             agent_index=i, explore_progress=self.ptr[i] / ch.m,
+            explore_return_s=math.hypot(*(ch.xy2[self.ptr[i]] - self.scout_pos[i])) / self.team.scout_speed_m_s,
         )
 
     def _observe(self, spot_id: int, t: float, who: int, pos_std: float, vel_std: float | None) -> None:

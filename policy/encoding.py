@@ -31,6 +31,10 @@ __all__ = [
     "K_MAPS",
     "N_GLOBAL",
     "N_ACTION_FEATURES",
+    "TRAVEL_COLUMN",
+    "SERVICED_COLUMN",
+    "set_explore_return",
+    "allowed_options",
     "MAP_NAMES",
     "MapSpec",
     "KnownFire",
@@ -51,6 +55,8 @@ MAP_NAMES = ("fire_intensity", "fire_uncertainty", "fire_service", "agents")
 K_MAPS = len(MAP_NAMES)
 N_GLOBAL = 4
 N_ACTION_FEATURES = 9
+TRAVEL_COLUMN = 2  # action_features' travel-time column (exploits; explore's with explore_return)
+SERVICED_COLUMN = 6  # action_features' being-serviced column (a drop of the fire is in flight)
 
 _INTENSITY_SCALE_KW_M = 1000.0
 _TIME_SCALE_S = 100.0
@@ -115,6 +121,9 @@ class ObservationInput:
     tankers: tuple[TankerInfo, ...]
     agent_index: int
     explore_progress: float = 0.0  # share of the deciding scout's sweep already covered, [0, 1)
+    # seconds the deciding scout needs to fly back to where its sweep resumes (0 on the sweep); a
+    # feature only for nets trained with it (``TrainConfig.explore_return``)
+    explore_return_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -230,7 +239,9 @@ def action_features(inp: ObservationInput, team: TeamModel, fa: dict | None = No
 
     Columns: is-explore, explore progress, travel time, intensity, position std, times exploited,
     being serviced, T_UB-based service time (best tanker, from the end of the observation),
-    found by the deciding scout. Times in units of 100 s, intensities of 1000 kW/m.
+    found by the deciding scout. Times in units of 100 s, intensities of 1000 kW/m. (The
+    explore row's travel time stays 0 here; nets trained with ``TrainConfig.explore_return`` put
+    ``inp.explore_return_s`` there: ``policy.sartsa.featurize_for``.)
     """
     fa = fire_arrays(inp) if fa is None else fa
     pe, pn = inp.scouts_e_n[inp.agent_index]
@@ -247,3 +258,22 @@ def action_features(inp: ObservationInput, team: TeamModel, fa: dict | None = No
     out[1:, 7] = np.minimum(service, 3600.0) / _TIME_SCALE_S
     out[1:, 8] = fa["mine"]
     return out
+
+
+def set_explore_return(f: np.ndarray, inp: ObservationInput) -> np.ndarray:
+    """Put the return-to-sweep time into the explore row's travel column of ``f`` (in place; returns ``f``).
+
+    For nets trained with ``TrainConfig.explore_return`` (issue 14's learner ablation): explore then
+    costs, like an exploit, the flight to where it starts.
+    """
+    f[0, TRAVEL_COLUMN] = np.float32(min(inp.explore_return_s, 3600.0) / _TIME_SCALE_S)
+    return f
+
+
+def allowed_options(f: np.ndarray, mask_serviced: bool) -> np.ndarray:
+    """Which of the ``l + 1`` options a scout may choose: all, or (``mask_serviced``) all but the
+    fires with a drop in flight (the being-serviced column of :func:`action_features`). Explore always."""
+    ok = np.ones(len(f), dtype=bool)
+    if mask_serviced:
+        ok[1:] = f[1:, SERVICED_COLUMN] == 0.0
+    return ok

@@ -13,7 +13,8 @@ import time
 import numpy as np
 
 from .discrete_event import EpisodeMetrics, FirefightCore
-from .sartsa import REWARD_SCALE, Features
+from .encoding import allowed_options
+from .sartsa import REWARD_SCALE, Features, choose_action, greedy_action
 
 __all__ = ["run_policy_episode", "run_learning_episode"]
 
@@ -61,11 +62,8 @@ def run_learning_episode(core: FirefightCore, seed: int, learner, eps: float, rn
         credit()
         inp = core.observation_input()
         feats: Features = learner.featurize(inp, core.team)
-        n_opt = len(feats.cells)
-        if rng.random() < eps:
-            a = int(rng.integers(0, n_opt))
-        else:
-            a = int(np.argmax(learner.q_all(feats)))
+        learner.eps = eps  # the "expected" target's policy
+        a = choose_action(learner, feats, eps, rng)
         if pending[i] is not None and store is not None:
             f_i, a_i, t_i, b_i = pending[i]
             store((f_i, a_i, b_i, core.t - t_i, feats, a, False))
@@ -80,6 +78,6 @@ def run_learning_episode(core: FirefightCore, seed: int, learner, eps: float, rn
                 store((p[0], p[1], p[3], core.t - p[2], p[0], p[1], True))
             else:  # cut at the time limit: the episode did not end, bootstrap from the state at the cut
                 f_end = learner.featurize(core.observation_input(agent=j), core.team)
-                a_end = int(np.argmax(learner.q_all(f_end)))
+                a_end = greedy_action(learner.q_all(f_end), allowed_options(f_end.f, learner.cfg.mask_serviced))
                 store((p[0], p[1], p[3], core.t - p[2], f_end, a_end, False))
     return core.metrics()

@@ -33,8 +33,10 @@ from .encoding import (
     MapSpec,
     ObservationInput,
     action_features,
+    allowed_options,
     fire_arrays,
     global_features,
+    set_explore_return,
 )
 from .qnet import FactoredQNet, NumpyQ
 from .relative import (
@@ -46,10 +48,11 @@ from .relative import (
 )
 
 __all__ = ["TrainConfig", "Features", "featurize", "featurize_reference", "featurize_for", "make_net", "ReplayBuffer",
-           "Learner", "REWARD_SCALE", "CREDITS"]
+           "Learner", "REWARD_SCALE", "CREDITS", "TARGETS", "choose_action", "greedy_action"]
 
 REWARD_SCALE = 0.01
 CREDITS = ("own", "team")  # whose rewards enter scout i's buffer B_i (TrainConfig.credit)
+TARGETS = ("sarsa", "expected")  # TrainConfig.target: the bootstrap of the Eq. 9 target
 
 
 @dataclass(frozen=True)
@@ -75,10 +78,20 @@ class TrainConfig:
     # Whose rewards enter scout i's buffer B_i. "own" (shipped, docs/POLICY.md "Credit assignment"): only the rewards
     # of drops scout i ordered; "team": every team reward (the paper's Eq. 8). Evaluation is always the team's.
     credit: str = "own"
+    # Learner changes of issue 14's ablation (docs/results/issue14/learner_ablation/); all off = the paper's learner.
+    # mask_serviced: a scout may not choose a fire that has a drop in flight (behaviour, greedy, targets, and the
+    # trained policy wherever it flies). target: "sarsa" bootstraps on the behaviour action a_j (Alg. 1);
+    # "expected" on the expectation of Q*(o_j, .) under the epsilon-greedy policy of the current episode.
+    # explore_return: the explore option's travel feature is the flight back to the sweep (ObservationInput).
+    mask_serviced: bool = False
+    target: str = "sarsa"
+    explore_return: bool = False
 
     def __post_init__(self):
         if self.credit not in CREDITS:
             raise ValueError(f"credit must be one of {CREDITS}, got {self.credit!r}")
+        if self.target not in TARGETS:
+            raise ValueError(f"target must be one of {TARGETS}, got {self.target!r}")
 
     def learning_rate(self, episode: int) -> float:
         if self.lr_end is None:
@@ -124,12 +137,31 @@ def featurize_reference(inp: ObservationInput, team: TeamModel, pool: int | None
                     action_features(inp, team, fa))
 
 
-def featurize_for(net: FactoredQNet, inp: ObservationInput, team: TeamModel) -> Features:
+def featurize_for(net: FactoredQNet, inp: ObservationInput, team: TeamModel,
+                  explore_return: bool = False) -> Features:
+    """``net``'s input of one decision; ``explore_return``: the net was trained with that feature."""
     enc = getattr(net, "_fast_encoder", None)
     if enc is None or enc.team is not team or (enc.grid.map is not inp.map and enc.grid.map != inp.map):
         enc = FastEncoderV2(CoarseGrid(inp.map, net.pool_cells), team)
         object.__setattr__(net, "_fast_encoder", enc)  # a plain attribute, not a sub-module or buffer
-    return Features(*enc(inp))
+    idx, val, g, cells, f = enc(inp)
+    if explore_return:
+        set_explore_return(f, inp)
+    return Features(idx, val, g, cells, f)
+
+
+def greedy_action(q: np.ndarray, ok: np.ndarray) -> int:
+    """``argmax`` of ``q`` over the allowed options ``ok`` (explore, option 0, is always allowed)."""
+    return int(np.argmax(q)) if ok.all() else int(np.argmax(np.where(ok, q, -np.inf)))
+
+
+def choose_action(learner: Learner, feats: Features, eps: float, rng: np.random.Generator) -> int:
+    """Epsilon-greedy over the options the learner's config allows (all, or all but fires with a drop
+    in flight); Q is computed only for a greedy choice."""
+    ok = allowed_options(feats.f, learner.cfg.mask_serviced)
+    if rng.random() < eps:
+        return int(rng.integers(0, len(ok))) if ok.all() else int(rng.choice(np.flatnonzero(ok)))
+    return greedy_action(learner.q_all(feats), ok)
 
 
 def _square_map(n_cells: int) -> MapSpec:
@@ -200,22 +232,36 @@ class Learner:
         self.opt_dense = torch.optim.Adam(dense, lr=cfg.lr)
         self.steps = 0
         self._np: NumpyQ | None = None
+        self._np_target: NumpyQ | None = None
+        self.eps = cfg.eps_start  # the current episode's behaviour epsilon (the "expected" target's policy)
 
     def featurize(self, inp: ObservationInput, team: TeamModel) -> Features:
-        return featurize_for(self.net, inp, team)
+        return featurize_for(self.net, inp, team, self.cfg.explore_return)
 
     def q_all(self, feats: Features) -> np.ndarray:
         if self._np is None:
             self._np = NumpyQ(self.net)
         return self._np.q_all(feats.obs_index, feats.obs_value, feats.g, feats.cells, feats.f)
 
+    def expected_target_q(self, feats: Features) -> float:
+        """``sum_a pi(a | o_j) Q*(o_j, a)`` under the epsilon-greedy policy over the allowed options."""
+        if self._np_target is None:
+            self._np_target = NumpyQ(self.target)
+        q = self._np_target.q_all(feats.obs_index, feats.obs_value, feats.g, feats.cells, feats.f).astype(np.float64)
+        ok = allowed_options(feats.f, self.cfg.mask_serviced)
+        qa = q[ok]
+        return float((1.0 - self.eps) * qa.max() + self.eps * qa.mean())
+
     def loss_on(self, batch: list) -> torch.Tensor:
         x_i = _batch([(b[0], b[1]) for b in batch])
-        x_j = _batch([(b[4], b[5]) for b in batch])
         b_i = torch.tensor([b[2] for b in batch], dtype=torch.float32)
         disc = torch.tensor([0.0 if b[6] else self.gamma ** b[3] for b in batch], dtype=torch.float32)
         with torch.no_grad():
-            y = b_i + disc * self.target(*x_j)
+            if self.cfg.target == "expected":
+                q_j = torch.tensor([0.0 if b[6] else self.expected_target_q(b[4]) for b in batch], dtype=torch.float32)
+            else:
+                q_j = self.target(*_batch([(b[4], b[5]) for b in batch]))
+            y = b_i + disc * q_j
         return torch.mean((self.net(*x_i) - y) ** 2)
 
     def set_learning_rate(self, lr: float) -> None:
@@ -234,4 +280,5 @@ class Learner:
         self._np = None
         if self.steps % self.cfg.target_update_interval == 0:
             self.target.load_state_dict(self.net.state_dict())
+            self._np_target = None
         return float(loss.detach())

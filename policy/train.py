@@ -30,7 +30,7 @@ from .discrete_event import EnvConfig, FirefightCore
 from .encoding import MapSpec
 from .parallel import ParallelError, add_cli_args, make_executor
 from .rollout import run_learning_episode, run_policy_episode
-from .sartsa import CREDITS, Learner, ReplayBuffer, TrainConfig
+from .sartsa import CREDITS, TARGETS, Learner, ReplayBuffer, TrainConfig
 
 __all__ = ["train", "resume", "train_seeds", "load_train_state", "main", "TRAIN_SEED_BASE", "TRAIN_STATE",
            "TB_SCALARS", "plot_learning_curve"]
@@ -253,7 +253,7 @@ def train_seeds(scenario, cfg: TrainConfig, seeds: list[int], out: Path, executo
 
 
 def greedy_score(core: FirefightCore, learner: Learner) -> float:
-    pol = SartsaPolicy(learner.net, core.team)
+    pol = SartsaPolicy(learner.net, core.team, {"train_config": dataclasses.asdict(learner.cfg)})
     rng = np.random.default_rng(0)
     return float(np.mean([run_policy_episode(core, s, pol, rng)[0].discounted_reward for s in GREEDY_EVAL_SEEDS]))
 
@@ -317,6 +317,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--lr-end", type=float, default=TrainConfig.lr_end,
                     help="decay the learning rate linearly to this value over the run (default: constant)")
     ap.add_argument("--target-update-interval", type=int, default=TrainConfig.target_update_interval)
+    ap.add_argument("--mask-serviced", action="store_true",
+                    help="a scout may not choose a fire with a drop in flight (also when the policy flies)")
+    ap.add_argument("--target", default=TrainConfig.target, choices=TARGETS,
+                    help="bootstrap on the behaviour action (sarsa, Alg. 1) or on the epsilon-greedy "
+                         "expectation (expected)")
+    ap.add_argument("--explore-return", action="store_true",
+                    help="the explore option's travel feature is the flight back to the sweep")
     add_env_arguments(ap)
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     ap.add_argument("--set", action="append", default=[], metavar="TABLE.FIELD=VALUE",
@@ -355,7 +362,8 @@ def main(argv: list[str] | None = None) -> int:
                               updates_per_episode=args.updates_per_episode,
                               eval_every=args.eval_every, lr=args.lr, lr_end=args.lr_end,
                               credit=args.credit, target_update_interval=args.target_update_interval,
-                              train_gamma_per_s=args.train_gamma)
+                              train_gamma_per_s=args.train_gamma, mask_serviced=args.mask_serviced,
+                              target=args.target, explore_return=args.explore_return)
             if args.seeds:
                 seeds = [int(x) for x in args.seeds.split(",") if x.strip()]
                 with make_executor(args.workers, args.ray_address) as ex:
