@@ -13,7 +13,52 @@ import math
 # L1_TURN_FACTOR and ROLL_REVERSAL_S live with the shared decision code (policy.dispatch).
 from policy.dispatch import L1_TURN_FACTOR, ROLL_REVERSAL_S, handover_targets, planning_tanker
 
-__all__ = ["PlannerBridge", "L1_TURN_FACTOR", "ROLL_REVERSAL_S", "pose_along_turn"]
+__all__ = ["PlannerBridge", "L1_TURN_FACTOR", "ROLL_REVERSAL_S", "pose_along_turn", "start_track", "start_pose",
+           "ON_CIRCLE_TOL", "TRACK_MAX_ANGLE_DEG", "AUTO_MARGIN_S"]
+
+#: On its loiter circle: within this share of the loiter radius of the circle ...
+ON_CIRCLE_TOL = 0.1
+#: ... and flying within this angle of the circle's tangent; "inbound": within this angle of
+#: the bearing to the staging point.
+TRACK_MAX_ANGLE_DEG = 20.0
+#: Seconds of flight beyond the measured hand-over that an inbound tanker must still be outside
+#: its loiter circle at dispatch (the autopilot turns onto the circle once inside
+#: WP_LOITER_RAD; the hand-over took 0-1 s in the flown demo runs).
+AUTO_MARGIN_S = 1.0
+
+
+def start_track(e_m: float, n_m: float, ve_m_s: float, vn_m_s: float, centre_en, loiter_radius_m: float,
+                handover_s: float) -> str | None:
+    """How a tanker near its staging point flies until its mission starts, when that is what the
+    planner's start pose (:func:`start_pose`) assumes: ``"circle"`` - on its loiter circle about
+    ``centre_en`` (within ``ON_CIRCLE_TOL`` of the radius, moving along its tangent);
+    ``"inbound"`` - on the GUIDED straight to the staging point, far enough out that the mission
+    starts (after ``handover_s`` + ``AUTO_MARGIN_S``) before the autopilot turns onto the circle.
+    None otherwise: the tanker is joining its circle (inside it after the inbound straight,
+    banked, often against the loiter direction). From there the autopilot's first leg is not the
+    model's: the three demo sorties that overran their T_UB (issue 14, flown) were dispatched
+    179-414 m from the staging point, with the planner's start heading 18-99 degrees off."""
+    de, dn = e_m - centre_en[0], n_m - centre_en[1]
+    d = math.hypot(de, dn)
+    v = math.hypot(ve_m_s, vn_m_s)
+    if v < 1.0 or d < 1.0:
+        return None
+    angle_max = math.radians(TRACK_MAX_ANGLE_DEG)
+    radial = (de * ve_m_s + dn * vn_m_s) / (d * v)  # cos of the angle between velocity and outward radius
+    if abs(d - loiter_radius_m) <= ON_CIRCLE_TOL * loiter_radius_m and abs(radial) <= math.sin(angle_max):
+        return "circle"
+    if -radial >= math.cos(angle_max) and d >= loiter_radius_m + v * (max(handover_s, 0.0) + AUTO_MARGIN_S):
+        return "inbound"
+    return None
+
+
+def start_pose(track: str, e_m: float, n_m: float, ve_m_s: float, vn_m_s: float, centre_en, dt_s: float):
+    """Pose ``(e, n, compass heading)`` after ``dt_s`` of the flight :func:`start_track` named:
+    on along the loiter circle (:func:`pose_along_turn`), or straight on when inbound."""
+    if track == "circle":
+        return pose_along_turn(e_m, n_m, ve_m_s, vn_m_s, centre_en, dt_s)
+    return e_m + ve_m_s * dt_s, n_m + vn_m_s * dt_s, math.atan2(ve_m_s, vn_m_s) % (2 * math.pi)
+
 
 def pose_along_turn(e_m: float, n_m: float, ve_m_s: float, vn_m_s: float, centre_en, dt_s: float):
     """Pose ``(e, n, compass heading)`` after ``dt_s`` on the circle about ``centre_en`` the
@@ -52,9 +97,12 @@ class PlannerBridge:
         tv = tankers.tankers[tid]
         left_s = self.sc.tankers.battery_s * max(v.battery_pct, 0.0) / 100.0 if v.battery_pct >= 0 else None
         # Where it will be when it starts to turn the planned way: on along its loiter circle
-        # about the staging point for the hand-over and the roll reversal.
-        lead_s = tankers.handover_estimate_s() + ROLL_REVERSAL_S
-        e, n, h = pose_along_turn(v.e_m, v.n_m, v.ve_m_s, v.vn_m_s, tv.staging_en, lead_s)
+        # about the staging point, or straight on while inbound (``start_track``; a free tanker
+        # is one of the two: ``TankerMachine.free``), for the hand-over and the roll reversal.
+        handover_s = tankers.handover_estimate_s()
+        lead_s = handover_s + ROLL_REVERSAL_S
+        track = start_track(v.e_m, v.n_m, v.ve_m_s, v.vn_m_s, tv.staging_en, tankers.loiter_radius_m(), handover_s)
+        e, n, h = start_pose(track or "circle", v.e_m, v.n_m, v.ve_m_s, v.vn_m_s, tv.staging_en, lead_s)
         return planning_tanker(self.sc, tid, (e, n), h, loads_remaining=tv.loads_left, battery_time_left_s=left_s,
                                available_at_s=tankers.fleet.t_s + lead_s)
 

@@ -35,8 +35,10 @@ import numpy as np
 
 from contracts import topics
 from contracts.vehicle import PlaneMode
+from models.aircraft import holding_radius_m
 
 from .drop_geometry import mission_items, release_estimate, sortie_mission, staging_point, tanker_turn_radius_m
+from .planning import start_track
 from .stats import MissionStats
 from .vehicle_state import FleetState
 
@@ -144,10 +146,18 @@ class TankerMachine:
     def turn_radius_m(self) -> float:
         return tanker_turn_radius_m(self.sc.tankers)
 
+    def loiter_radius_m(self) -> float:
+        """The circle a tanker holds on at its staging point (the SITL's WP_LOITER_RAD)."""
+        return holding_radius_m(self.sc.tankers.cruise_speed_m_s, self.sc.tankers.bank_max_deg)
+
     def free(self) -> list[int]:
         """Tankers with retardant, no open task, a live link and back at their staging point
-        (from there a drop run's run-in is on the way in; see ``drop_geometry.staging_point``)."""
+        (from there a drop run's run-in is on the way in; see ``drop_geometry.staging_point``):
+        within two turn radii of it and either on their loiter circle or still on the straight
+        in towards it (``planning.start_track``: the two flights the planner's start pose
+        models), not while joining the circle."""
         near = 2.0 * self.turn_radius_m()
+        hold, handover = self.loiter_radius_m(), self.handover_estimate_s()
         out = []
         for tid, tv in self.tankers.items():
             v = self.fleet.views[tid]
@@ -155,7 +165,9 @@ class TankerMachine:
                 continue
             if tv.task is not None and tv.task.is_open:
                 continue
-            if math.hypot(v.e_m - tv.staging_en[0], v.n_m - tv.staging_en[1]) <= near:
+            if math.hypot(v.e_m - tv.staging_en[0], v.n_m - tv.staging_en[1]) > near:
+                continue
+            if start_track(v.e_m, v.n_m, v.ve_m_s, v.vn_m_s, tv.staging_en, hold, handover) is not None:
                 out.append(tid)
         return out
 

@@ -113,6 +113,14 @@ def bank_limited_radius_m(tankers) -> float:
     return tankers.cruise_speed_m_s ** 2 / (G * math.tan(math.radians(tankers.bank_max_deg)))
 
 
+def on_loiter_circle(staging_en, tankers) -> tuple[float, float]:
+    """The north point of a tanker's loiter circle about ``staging_en`` (radius: the SITL's
+    WP_LOITER_RAD); flying clockwise there is flying east (``ve_m_s`` = cruise)."""
+    from models.aircraft import holding_radius_m
+
+    return staging_en[0], staging_en[1] + holding_radius_m(tankers.cruise_speed_m_s, tankers.bank_max_deg)
+
+
 class RecordingPlanner:
     """Answers every dispatch request with one drop point on the fire, flown east, bound ``t_ub_s``."""
 

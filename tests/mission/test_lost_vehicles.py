@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 import pytest
-from scripted_messages import Bus, RecordingPlanner, VehicleScript
+from scripted_messages import Bus, RecordingPlanner, VehicleScript, on_loiter_circle
 
 from contracts import topics
 from contracts.dialect import mavlink
@@ -77,7 +77,8 @@ class Team:
         self.v = {S1: VehicleScript(S1, FRAME, False), S2: VehicleScript(S2, FRAME, False),
                   T1: VehicleScript(T1, FRAME, True), T2: VehicleScript(T2, FRAME, True)}
         self.at = {S1: (10.0, 10.0, 0.0), S2: (280.0, 280.0, 0.0),
-                   T1: (*staging_point(SC, 0, 2), 120.0), T2: (*staging_point(SC, 1, 2), 120.0)}
+                   T1: (*on_loiter_circle(staging_point(SC, 0, 2), SC.tankers), 120.0),
+                   T2: (*on_loiter_circle(staging_point(SC, 1, 2), SC.tankers), 120.0)}
         self.silent: set[int] = set()
         self.status = {sid: mavlink.MAV_STATE_ACTIVE for sid in self.v}
         self.mode = {T1: PlaneMode.GUIDED, T2: PlaneMode.GUIDED}

@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 import pytest
-from scripted_messages import Bus, RecordingPlanner, VehicleScript, bank_limited_radius_m
+from scripted_messages import Bus, RecordingPlanner, VehicleScript, bank_limited_radius_m, on_loiter_circle
 
 from contracts import topics
 from contracts.scenario import load_scenario
@@ -71,7 +71,8 @@ class Mission:
                 self.feed(SID, self.scout.fire_detection(self.t, self.scout_at, FIRE))
             self.feed(SID, self.scout.heartbeat())
         if tanker:
-            self.feed(TID, self.tanker.position(self.t, *self.staging, 120.0, ve_m_s=60.0),
+            on_circle = on_loiter_circle(self.staging, SC.tankers)  # flying east: clockwise on it
+            self.feed(TID, self.tanker.position(self.t, *on_circle, 120.0, ve_m_s=60.0),
                       self.tanker.heartbeat(tanker_mode))
 
     def decisions(self, stage=None):

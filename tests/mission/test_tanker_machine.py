@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 import pytest
-from scripted_messages import Bus, VehicleScript, bank_limited_radius_m, fallen_throw_m
+from scripted_messages import Bus, VehicleScript, bank_limited_radius_m, fallen_throw_m, on_loiter_circle
 
 from contracts import topics
 from contracts.scenario import load_scenario
@@ -51,6 +51,7 @@ class Rig:
         self.tanker = VehicleScript(TID, FRAME, tanker=True)
         self.other = VehicleScript(OTHER, FRAME, tanker=False)  # its messages advance the clock too
         self.staging = staging_point(sc, 0, 1)
+        self.circle = on_loiter_circle(self.staging, sc.tankers)  # where it holds, flying east (clockwise)
         self.links: list[tuple] = []
 
     def feed(self, *msgs, sysid=TID):
@@ -61,7 +62,7 @@ class Rig:
                 self.machine.step(sysid)
 
     def at_staging(self, t_s, mode=PlaneMode.GUIDED):
-        self.feed(self.tanker.position(t_s, *self.staging, 120.0, ve_m_s=60.0), self.tanker.heartbeat(mode))
+        self.feed(self.tanker.position(t_s, *self.circle, 120.0, ve_m_s=60.0), self.tanker.heartbeat(mode))
 
     def started(self):
         self.feed(self.tanker.heartbeat())  # a vehicle appears with its first HEARTBEAT
@@ -79,10 +80,35 @@ def test_start_stages_the_tanker_and_it_is_free_only_near_its_staging_point():
     assert rig.machine.free() == [TID]
     r = bank_limited_radius_m(SC.tankers)
     e, n = rig.staging
-    rig.feed(rig.tanker.position(2.0, e + 1.9 * r, n, 120.0))
+    rig.feed(rig.tanker.position(2.0, e + 1.9 * r, n, 120.0, ve_m_s=-60.0))  # on the straight in
     assert rig.machine.free() == [TID]
-    rig.feed(rig.tanker.position(3.0, e + 2.1 * r, n, 120.0))
+    rig.feed(rig.tanker.position(3.0, e + 2.1 * r, n, 120.0, ve_m_s=-60.0))
     assert rig.machine.free() == []
+
+
+def test_a_tanker_joining_its_loiter_circle_is_not_free():
+    """Free only in the two flights the planner's start pose models (``planning.start_track``):
+    on the loiter circle along its tangent, or on the straight in, far enough out that the
+    mission starts before the autopilot turns onto the circle; not inside the circle (the
+    flown demo's three T_UB overruns were dispatched there) nor turning onto it."""
+    from models.aircraft import holding_radius_m
+
+    rig = Rig().started()
+    e, n = rig.staging
+    hold = holding_radius_m(SC.tankers.cruise_speed_m_s, SC.tankers.bank_max_deg)
+    cases = [((e, n + hold), (60.0, 0.0), True),  # on the circle, clockwise
+             ((e, n + hold), (-60.0, 0.0), True),  # on the circle, counter-clockwise
+             ((e, n + hold), (0.0, -60.0), False),  # on it but flying across it (inwards)
+             ((e + 0.5 * hold, n), (-60.0, 0.0), False),  # inside, on the way through the centre
+             ((e, n), (60.0, 0.0), False),  # over the staging point
+             ((e + hold + 60.0 * 2.5, n), (-60.0, 0.0), False),  # in, but 2.5 s out < hand-over (2 s) + 1 s
+             ((e + hold + 60.0 * 3.5, n), (-60.0, 0.0), True),  # in, 3.5 s of flight from the circle
+             ((e + hold + 60.0 * 3.5, n), (0.0, 60.0), False)]  # out there, but not flying in
+    t = 2.0
+    for (pe, pn), (ve, vn), free in cases:
+        rig.feed(rig.tanker.position(t, pe, pn, 120.0, ve_m_s=ve, vn_m_s=vn), rig.tanker.heartbeat(PlaneMode.GUIDED))
+        assert (rig.machine.free() == [TID]) is free, ((pe - e, pn - n), (ve, vn))
+        t += 1.0
 
 
 def test_sortie_uploaded_flying_two_drops_done_and_staged_again():
@@ -103,7 +129,7 @@ def test_sortie_uploaded_flying_two_drops_done_and_staged_again():
 
     rig.feed(rig.tanker.heartbeat(PlaneMode.AUTO), rig.tanker.mission_current(1))
     assert task.status == "uploaded"  # AUTO, but the upload's MISSION_ACK was not seen
-    rig.feed(rig.tanker.position(23.5, *rig.staging, 120.0, ve_m_s=60.0), rig.tanker.mission_ack())
+    rig.feed(rig.tanker.position(23.5, *rig.circle, 120.0, ve_m_s=60.0), rig.tanker.mission_ack())
     assert task.status == "flying" and task.flying_t == 23.5 and task.drops_done == 0
     assert rig.machine.handover_estimate_s() == pytest.approx(3.5)
 
