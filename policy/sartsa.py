@@ -36,6 +36,7 @@ from .encoding import (
     fire_arrays,
     global_features,
 )
+from .optim import RowSparseAdam
 from .qnet import FactoredQNet, NumpyQ
 from .relative import (
     COARSE_TARGET_CELLS,
@@ -196,7 +197,7 @@ class Learner:
         self.target.load_state_dict(self.net.state_dict())
         sparse = [self.net.obs.weight, self.net.act.weight]
         dense = [p for p in self.net.parameters() if all(p is not s for s in sparse)]
-        self.opt_sparse = torch.optim.SparseAdam(sparse, lr=cfg.lr)
+        self.opt_sparse = RowSparseAdam(sparse, lr=cfg.lr)  # torch's SparseAdam, bit for bit, faster
         self.opt_dense = torch.optim.Adam(dense, lr=cfg.lr)
         self.steps = 0
         self._np: NumpyQ | None = None
