@@ -171,17 +171,23 @@ class ReplayBuffer:
 
 
 def _batch(pairs: list[tuple[Features, int]]):
-    """Stack (features, action) pairs into the tensors of ``FactoredQNet.forward``."""
-    idx = [p.obs_index for p, _ in pairs]
-    lens = np.fromiter((len(i) for i in idx), dtype=np.int64, count=len(idx))
-    offs = np.concatenate([[0], np.cumsum(lens)[:-1]])
+    """Stack (features, action) pairs into the tensors of ``FactoredQNet.forward``.
+
+    (One ``np.concatenate`` + reshape per part: same arrays as ``np.stack``, less per-item overhead.)
+    """
+    n = len(pairs)
+    feats = [p for p, _ in pairs]
+    idx = [p.obs_index for p in feats]
+    offs = np.zeros(n, dtype=np.int64)
+    np.cumsum(np.fromiter(map(len, idx), dtype=np.int64, count=n)[:-1], out=offs[1:])
     return (
         torch.from_numpy(np.concatenate(idx)),
         torch.from_numpy(offs),
-        torch.from_numpy(np.concatenate([p.obs_value for p, _ in pairs])),
-        torch.from_numpy(np.stack([p.g for p, _ in pairs])),
-        torch.from_numpy(np.array([p.cells[a] for p, a in pairs], dtype=np.int64)),  # (B, slots)
-        torch.from_numpy(np.stack([p.f[a] for p, a in pairs])),
+        torch.from_numpy(np.concatenate([p.obs_value for p in feats])),
+        torch.from_numpy(np.concatenate([p.g for p in feats]).reshape(n, -1)),
+        # (B, slots) action rows
+        torch.from_numpy(np.concatenate([p.cells[a] for p, a in pairs]).astype(np.int64, copy=False).reshape(n, -1)),
+        torch.from_numpy(np.concatenate([p.f[a] for p, a in pairs]).reshape(n, -1)),
     )
 
 
