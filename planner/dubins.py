@@ -14,7 +14,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-__all__ = ["DubinsPath", "dubins_shortest", "dubins_length", "dubins_to_point", "sample_path", "WORDS",
+__all__ = ["DubinsPath", "dubins_shortest", "dubins_length", "dubins_to_point", "dubins_length_py",
+           "dubins_to_point_py", "sample_path", "WORDS",
            "dubins_lengths", "dubins_to_points", "dubins_length_nb", "dubins_to_point_nb"]
 
 TWO_PI = 2.0 * math.pi
@@ -122,13 +123,15 @@ def dubins_shortest(start, goal, radius_m: float) -> DubinsPath:
     return DubinsPath(tuple(map(float, start)), best_w, tuple(radius_m * s for s in best_seg), float(radius_m))
 
 
-def dubins_length(start, goal, radius_m: float) -> float:
-    """Length in metres of the shortest Dubins path (no path object)."""
+def dubins_length_py(start, goal, radius_m: float) -> float:
+    """Length in metres of the shortest Dubins path (no path object): the readable form of
+    :func:`dubins_length` (same number, bit for bit: ``tests/planner/test_dubins_vectorised.py``)."""
     return radius_m * min(sum(s) for s in _all_paths(start, goal, radius_m).values())
 
 
-def dubins_to_point(start, point, radius_m: float) -> tuple[float, float]:
-    """Shortest path to a point with free final heading: ``(length_m, arrival_heading_rad)``.
+def dubins_to_point_py(start, point, radius_m: float) -> tuple[float, float]:
+    """Shortest path to a point with free final heading: ``(length_m, arrival_heading_rad)``; the
+    readable form of :func:`dubins_to_point` (same numbers, bit for bit).
 
     The optimum is a turn then a straight (CS) or two opposite turns (CC) (Bui, Soueres,
     Boissonnat, Laumond 1994); both families are evaluated in closed form.
@@ -162,7 +165,7 @@ def dubins_to_point(start, point, radius_m: float) -> tuple[float, float]:
                     best = (length, _heading(psi_p - side * math.pi / 2.0))
     if math.isinf(best[0]):  # not reached for r > 0; kept as a safe fallback
         for hf in np.linspace(0.0, TWO_PI, 72, endpoint=False):
-            length = dubins_length(start, (px, py, float(hf)), r)
+            length = dubins_length_py(start, (px, py, float(hf)), r)
             if length < best[0]:
                 best = (length, float(hf))
     return best
@@ -223,10 +226,17 @@ def _p2_s(x):
 @numba.njit(cache=True)
 def dubins_length_nb(x0, y0, h0, x1, y1, h1, r):
     """Compiled scalar :func:`dubins_length` (the six words of :func:`_words`), for kernels elsewhere
-    (``policy.durations``); :func:`dubins_lengths` loops over it."""
+    (``policy.durations``); :func:`dubins_lengths` loops over it. (numba's ``math.hypot`` is libm's,
+    which differs from Python's in the last bit for ~0.5% of the distances: see :func:`dubins_length`.)"""
+    return _length_core(x0, y0, h0, x1, y1, h1, math.hypot(x1 - x0, y1 - y0), r)
+
+
+@numba.njit(cache=True, inline="always")
+def _length_core(x0, y0, h0, x1, y1, h1, dist, r):
+    """The six words of :func:`_words` with the start-goal distance ``dist`` given."""
     half_pi = math.pi / 2.0
     dx, dy = x1 - x0, y1 - y0
-    d = math.hypot(dx, dy) / r
+    d = dist / r
     th = math.atan2(dy, dx) if d > 0 else 0.0
     alpha = _mod_s((half_pi - h0) - th)
     beta = _mod_s((half_pi - h1) - th)
@@ -274,13 +284,23 @@ def dubins_length_nb(x0, y0, h0, x1, y1, h1, r):
 def dubins_to_point_nb(x, y, h, px, py, r):
     """Compiled scalar :func:`dubins_to_point` (its CS and CC candidates): ``(length_m, arrival_heading_rad)``,
     for kernels elsewhere (``policy.durations``); :func:`dubins_to_points` loops over it."""
+    yaw = math.pi / 2.0 - h
+    rs, rc = r * math.sin(yaw), r * math.cos(yaw)
+    return _to_point_core(x, y, h, px, py, r, math.hypot(px - (x - rs), py - (y + rc)),
+                          math.hypot(px - (x + rs), py - (y - rc)))
+
+
+@numba.njit(cache=True, inline="always")
+def _to_point_core(x, y, h, px, py, r, rq_left, rq_right):
+    """The CS and CC candidates of :func:`dubins_to_point`, with the distances from the point to the
+    left and the right turn centre given."""
     half_pi = math.pi / 2.0
     yaw = half_pi - h
     b, hd = math.inf, h
     for side in (1.0, -1.0):
         cx, cy = x - side * r * math.sin(yaw), y + side * r * math.cos(yaw)
         psi0 = math.atan2(y - cy, x - cx)
-        rq = math.hypot(px - cx, py - cy)
+        rq = rq_left if side > 0.0 else rq_right
         if rq >= r:  # CS
             psi_t = math.atan2(py - cy, px - cx) - side * math.acos(r / rq)
             length = r * _arc_s(side * (psi_t - psi0)) + math.sqrt(max(rq * rq - r * r, 0.0))
@@ -348,3 +368,39 @@ def dubins_to_points(x, y, h, px, py, radius_m: float) -> tuple[np.ndarray, np.n
     shape, flat = _flat(x, y, h, px, py)
     best, head = _to_points_kernel(*flat, float(radius_m))
     return best.reshape(shape), head.reshape(shape)
+
+
+# ---------------------------------------------------------------------- the scalar entry points
+# The planner calls these ~10^5 times per plan: the readable forms above in plain Python cost
+# ~15 us a call, the compiled cores ~1 us. The distances are Python's ``math.hypot`` (numba's is
+# libm's, not always the same last bit); every other operation is the same float64 operation in
+# the same order, and sin, cos, atan2, acos are the same libm calls: the results are bit-equal to
+# the readable forms (tests/planner/test_dubins_vectorised.py).
+
+
+def dubins_length(start, goal, radius_m: float) -> float:
+    """Length in metres of the shortest Dubins path (no path object)."""
+    x0, y0, h0 = float(start[0]), float(start[1]), float(start[2])
+    x1, y1, h1 = float(goal[0]), float(goal[1]), float(goal[2])
+    return _length_nb_d(x0, y0, h0, x1, y1, h1, math.hypot(x1 - x0, y1 - y0), float(radius_m))
+
+
+def dubins_to_point(start, point, radius_m: float) -> tuple[float, float]:
+    """Shortest path to a point with free final heading: ``(length_m, arrival_heading_rad)``.
+
+    The optimum is a turn then a straight (CS) or two opposite turns (CC) (Bui, Soueres,
+    Boissonnat, Laumond 1994); both families are evaluated in closed form.
+    """
+    x, y, h = float(start[0]), float(start[1]), float(start[2])
+    px, py, r = float(point[0]), float(point[1]), float(radius_m)
+    yaw = math.pi / 2.0 - h
+    rs, rc = r * math.sin(yaw), r * math.cos(yaw)  # the turn centres are (x -+ rs, y +- rc)
+    best = _to_point_nb_d(x, y, h, px, py, r, math.hypot(px - (x - rs), py - (y + rc)),
+                          math.hypot(px - (x + rs), py - (y - rc)))
+    if math.isinf(best[0]):  # not reached for r > 0: the readable form's fallback
+        return dubins_to_point_py(start, point, radius_m)
+    return best
+
+
+_length_nb_d = numba.njit(cache=True)(_length_core.py_func)
+_to_point_nb_d = numba.njit(cache=True)(_to_point_core.py_func)
