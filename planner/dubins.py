@@ -372,7 +372,7 @@ def dubins_to_points(x, y, h, px, py, radius_m: float) -> tuple[np.ndarray, np.n
 
 # ---------------------------------------------------------------------- the scalar entry points
 # The planner calls these ~10^5 times per plan: the readable forms above in plain Python cost
-# ~15 us a call, the compiled cores ~1 us. The distances are Python's ``math.hypot`` (numba's is
+# ~10-15 us a call, these ~2-3 us. The distances are Python's ``math.hypot`` (numba's is
 # libm's, not always the same last bit); every other operation is the same float64 operation in
 # the same order, and sin, cos, atan2, acos are the same libm calls: the results are bit-equal to
 # the readable forms (tests/planner/test_dubins_vectorised.py).
