@@ -38,6 +38,7 @@ from .encoding import (
     global_features,
     set_explore_return,
 )
+from .optim import RowSparseAdam
 from .qnet import FactoredQNet, NumpyQ
 from .relative import (
     COARSE_TARGET_CELLS,
@@ -202,17 +203,23 @@ class ReplayBuffer:
 
 
 def _batch(pairs: list[tuple[Features, int]]):
-    """Stack (features, action) pairs into the tensors of ``FactoredQNet.forward``."""
-    idx = [p.obs_index for p, _ in pairs]
-    lens = np.fromiter((len(i) for i in idx), dtype=np.int64, count=len(idx))
-    offs = np.concatenate([[0], np.cumsum(lens)[:-1]])
+    """Stack (features, action) pairs into the tensors of ``FactoredQNet.forward``.
+
+    (One ``np.concatenate`` + reshape per part: same arrays as ``np.stack``, less per-item overhead.)
+    """
+    n = len(pairs)
+    feats = [p for p, _ in pairs]
+    idx = [p.obs_index for p in feats]
+    offs = np.zeros(n, dtype=np.int64)
+    np.cumsum(np.fromiter(map(len, idx), dtype=np.int64, count=n)[:-1], out=offs[1:])
     return (
         torch.from_numpy(np.concatenate(idx)),
         torch.from_numpy(offs),
-        torch.from_numpy(np.concatenate([p.obs_value for p, _ in pairs])),
-        torch.from_numpy(np.stack([p.g for p, _ in pairs])),
-        torch.from_numpy(np.array([p.cells[a] for p, a in pairs], dtype=np.int64)),  # (B, slots)
-        torch.from_numpy(np.stack([p.f[a] for p, a in pairs])),
+        torch.from_numpy(np.concatenate([p.obs_value for p in feats])),
+        torch.from_numpy(np.concatenate([p.g for p in feats]).reshape(n, -1)),
+        # (B, slots) action rows
+        torch.from_numpy(np.concatenate([p.cells[a] for p, a in pairs]).astype(np.int64, copy=False).reshape(n, -1)),
+        torch.from_numpy(np.concatenate([p.f[a] for p, a in pairs]).reshape(n, -1)),
     )
 
 
@@ -228,7 +235,7 @@ class Learner:
         self.target.load_state_dict(self.net.state_dict())
         sparse = [self.net.obs.weight, self.net.act.weight]
         dense = [p for p in self.net.parameters() if all(p is not s for s in sparse)]
-        self.opt_sparse = torch.optim.SparseAdam(sparse, lr=cfg.lr)
+        self.opt_sparse = RowSparseAdam(sparse, lr=cfg.lr)  # torch's SparseAdam, bit for bit, faster
         self.opt_dense = torch.optim.Adam(dense, lr=cfg.lr)
         self.steps = 0
         self._np: NumpyQ | None = None
