@@ -92,5 +92,8 @@ def test_a_spoofed_time_boot_ms_does_not_end_a_real_mission(tmp_path, tcp_port, 
     assert r.returncode == 0, r.stderr[-1500:]
     s = json.loads((tmp_path / "s.json").read_text())
     assert len(sent) >= 3
-    assert s["reason"] == "max sim time" and 120.0 <= s["t"] < 130.0  # not 4,294,967 s
+    # not 4,294,967 s. The SITL here runs free at 20x, not in lockstep: the mission's last loop
+    # turn can come late in wall time on a loaded machine (measured in a fresh-clone CI run next
+    # to a training job: 148.5 s, 1.4 wall s late), so the bound is on the claim, not the pace.
+    assert s["reason"] == "max sim time" and 120.0 <= s["t"] < 300.0
     assert s["clock_jumps_dropped"] >= 1
