@@ -129,13 +129,17 @@ def featurize(inp: ObservationInput, team: TeamModel, pool: int | None = None) -
     return Features(*FastEncoderV2(_grid(inp.map, pool), team)(inp))
 
 
-def featurize_reference(inp: ObservationInput, team: TeamModel, pool: int | None = None) -> Features:
-    """Same as :func:`featurize`, built from the readable per-part encoders (the tests' reference)."""
+def featurize_reference(inp: ObservationInput, team: TeamModel, pool: int | None = None,
+                        explore_return: bool = False) -> Features:
+    """Same as :func:`featurize` / :func:`featurize_for`, built from the readable per-part encoders
+    (the tests' reference)."""
     fa = fire_arrays(inp)
     grid = _grid(inp.map, pool)
     idx, val = relative_observation(inp, grid, fa)
-    return Features(idx, val, global_features(inp, team, fa), relative_action_rows(inp, grid, fa),
-                    action_features(inp, team, fa))
+    f = action_features(inp, team, fa)
+    if explore_return:
+        set_explore_return(f, inp)
+    return Features(idx, val, global_features(inp, team, fa), relative_action_rows(inp, grid, fa), f)
 
 
 def featurize_for(net: FactoredQNet, inp: ObservationInput, team: TeamModel,

@@ -40,7 +40,7 @@ def test_greedy_paper_episode_is_the_same_with_the_readable_encoders():
     core = FirefightCore(sc)
 
     def reference(inp):
-        f = sartsa.featurize_reference(inp, pol.team, pol.net.pool_cells)
+        f = sartsa.featurize_reference(inp, pol.team, pol.net.pool_cells, pol.explore_return)
         return pol._q.q_all(f.obs_index, f.obs_value, f.g, f.cells, f.f)
 
     fast = _greedy_episode(core, 30_000_007, pol.q_values)
