@@ -19,15 +19,15 @@ import math
 
 import numpy as np
 import pytest
+from tanker_approach import approach
 
 import planner
 from contracts.scenario import load_scenario
 from contracts.vehicle import MavResult, PlaneMode
 from mission.drop_geometry import sortie_mission
 from mission.planning import ROLL_REVERSAL_S, pose_along_turn, start_pose, start_track
-from models.aircraft import holding_radius_m, turn_radius_m
 from models.geo import LocalFrame
-from policy.dispatch import planning_tanker, staging_point
+from policy.dispatch import planning_tanker
 from sitl.vehicles import TankerVehicle
 
 pytest.importorskip("jsbsim")
@@ -43,12 +43,8 @@ def _sortie(t_dispatch_s: float, rule: str = "new"):
     when the rule does not count the tanker as free then."""
     sc = load_scenario("demo")
     tk = sc.tankers
-    staging = staging_point(sc, 0, 2)
-    hold = holding_radius_m(tk.cruise_speed_m_s, tk.bank_max_deg)
-    near = 2.0 * turn_radius_m(tk.cruise_speed_m_s, tk.bank_max_deg)
-    b = math.radians(BEARING_DEG)
-    start = (staging[0] + 2500.0 * math.sin(b), staging[1] + 2500.0 * math.cos(b))
-    v = TankerVehicle(4, sc, (*start, tk.altitude_m), heading_deg=(BEARING_DEG + 180.0) % 360.0)
+    staging, hold, near, start, heading_deg = approach(sc, BEARING_DEG)
+    v = TankerVehicle(4, sc, (*start, tk.altitude_m), heading_deg=heading_deg)
     assert v.set_mode(PlaneMode.GUIDED) == MavResult.ACCEPTED
     assert v.goto(*staging, tk.altitude_m) == MavResult.ACCEPTED
     t = 0.0

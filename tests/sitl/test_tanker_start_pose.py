@@ -16,12 +16,11 @@ import math
 
 import numpy as np
 import pytest
+from tanker_approach import approach
 
 from contracts.scenario import load_scenario
 from contracts.vehicle import MavResult, PlaneMode
 from mission.planning import AUTO_MARGIN_S, ROLL_REVERSAL_S, pose_along_turn, start_pose, start_track
-from models.aircraft import holding_radius_m, turn_radius_m
-from policy.dispatch import staging_point
 from sitl.vehicles import TankerVehicle
 
 pytest.importorskip("jsbsim")
@@ -78,13 +77,8 @@ def _check(tr, staging, hold_m, near_m):
 def _run(bearing_deg: float, t_end_s: float):
     """Fly back from 2.5 km out on ``bearing_deg`` (from the staging point) and judge the samples."""
     sc = load_scenario("demo")
-    tk = sc.tankers
-    staging = staging_point(sc, 0, 2)
-    hold = holding_radius_m(tk.cruise_speed_m_s, tk.bank_max_deg)
-    near = 2.0 * turn_radius_m(tk.cruise_speed_m_s, tk.bank_max_deg)
-    b = math.radians(bearing_deg)
-    start = (staging[0] + 2500.0 * math.sin(b), staging[1] + 2500.0 * math.cos(b))
-    tr = _flight(sc, start, (bearing_deg + 180.0) % 360.0, staging, t_end_s)
+    staging, hold, near, start, heading_deg = approach(sc, bearing_deg)
+    tr = _flight(sc, start, heading_deg, staging, t_end_s)
     return _check(tr, staging, hold, near)
 
 
