@@ -15,11 +15,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
 import threading
 
 from .bus import GROUND_STATION_ENDPOINT, BusError, zenoh_config
+from .stopsignals import stop_on_signals
 
 __all__ = ["Router", "main"]
 
@@ -82,8 +82,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     stop = threading.Event()
-    signal.signal(signal.SIGINT, lambda signum, frame: stop.set())
-    signal.signal(signal.SIGTERM, lambda signum, frame: stop.set())
+    stop_on_signals(stop)
     print("router ready: " + " ".join(locators), flush=True)
     try:
         while not stop.wait(0.5):

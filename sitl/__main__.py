@@ -21,6 +21,7 @@ import sys
 import threading
 
 from contracts.pacing import speedup_arg
+from contracts.stopsignals import stop_on_signals
 
 __all__ = ["main", "build_parser"]
 
@@ -164,8 +165,7 @@ def main(argv: list[str] | None = None) -> int:
     from .runner import SitlRunner
 
     stop = threading.Event()  # signals before the loop starts (JSBSim loading) stop it too
-    signal.signal(signal.SIGINT, lambda signum, frame: stop.set())
-    signal.signal(signal.SIGTERM, lambda signum, frame: stop.set())
+    stop_on_signals(stop)  # never stop.set() in the handler itself: see contracts.stopsignals
     if args.parent_pid is not None:
         _watch_parent(args.parent_pid, stop)
     try:

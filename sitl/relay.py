@@ -35,7 +35,6 @@ import dataclasses
 import heapq
 import json
 import selectors
-import signal
 import socket
 import sys
 import threading
@@ -45,6 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from contracts.links import LinkUrlError, parse_link_url
+from contracts.stopsignals import stop_on_signals
 
 __all__ = ["Impairment", "ImpairmentError", "LinkImpairment", "Relay", "parse_impairment", "main"]
 
@@ -333,8 +333,7 @@ def main(argv: list[str] | None = None) -> int:
     except (LinkUrlError, ImpairmentError, ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    signal.signal(signal.SIGINT, lambda signum, frame: relay._stop.set())
-    signal.signal(signal.SIGTERM, lambda signum, frame: relay._stop.set())
+    stop_on_signals(relay._stop)
     print(f"relay ready: {relay.listen_url.host}:{relay.listen_port} <-> {relay.to_url} "
           f"up [{relay.models['up'].spec}] down [{relay.models['down'].spec}] seed {args.seed}", flush=True)
     if args.duration > 0:
