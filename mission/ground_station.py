@@ -36,27 +36,33 @@ import sys
 import time
 from pathlib import Path
 
-from contracts import topics
-from contracts.bus import DEFAULT_LISTEN, Bus, BusError
-from contracts.links import LinkUrlError, parse_link_url
-from contracts.pacing import speedup_arg
-from contracts.scenario import ScenarioError, load_scenario, parse_failure, scenario_to_toml
-from contracts.signing import REJECT_KINDS, SigningKeyError, load_key
-from models.geo import LocalFrame
-from policy import PolicyError, load_policy
-from policy.dispatch import DEFAULT_DURING_SERVICE, DURING_SERVICE
+try:  # the heavy imports (torch, scipy, zenoh: 2-4 s): a Ctrl-C meanwhile ends as quietly as one later
+    from contracts import topics
+    from contracts.bus import DEFAULT_LISTEN, Bus, BusError
+    from contracts.links import LinkUrlError, parse_link_url
+    from contracts.pacing import speedup_arg
+    from contracts.scenario import ScenarioError, load_scenario, parse_failure, scenario_to_toml
+    from contracts.signing import REJECT_KINDS, SigningKeyError, load_key
+    from models.geo import LocalFrame
+    from policy import PolicyError, load_policy
+    from policy.dispatch import DEFAULT_DURING_SERVICE, DURING_SERVICE
 
-from .actuator import LinkActuator
-from .foxglove_live import DEFAULT_ADDRESS as DEFAULT_FOXGLOVE
-from .foxglove_live import FoxgloveError, FoxgloveLive, parse_address
-from .link import FleetLink, LinkError
-from .lockstep import LockstepGate
-from .logread import LogError
-from .map_layers import MapLayers
-from .mission_loop import LOOP_MESSAGE_TYPES, MissionLoop
-from .planning import PlannerBridge
-from .recorder import Recorder
-from .score import Scorer
+    from .actuator import LinkActuator
+    from .foxglove_live import DEFAULT_ADDRESS as DEFAULT_FOXGLOVE
+    from .foxglove_live import FoxgloveError, FoxgloveLive, parse_address
+    from .link import FleetLink, LinkError
+    from .lockstep import LockstepGate
+    from .logread import LogError
+    from .map_layers import MapLayers
+    from .mission_loop import LOOP_MESSAGE_TYPES, MissionLoop
+    from .planning import PlannerBridge
+    from .recorder import Recorder
+    from .score import Scorer
+except KeyboardInterrupt:
+    if __name__ != "__main__":
+        raise
+    print("interrupted while starting", file=sys.stderr)
+    raise SystemExit(130) from None
 
 __all__ = ["main", "GroundStation", "build_parser", "run_id_for"]
 
@@ -629,4 +635,9 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    try:
+        code = main()
+    except KeyboardInterrupt:  # before the mission's own handler (reading the scenario, loading the policy)
+        print("interrupted while starting", file=sys.stderr)
+        code = 130
+    raise SystemExit(code)

@@ -120,6 +120,32 @@ def test_ctrl_c_stops_the_sitl_child_and_leaves_a_complete_log(tmp_path, tcp_por
     assert summaries and summaries[-1]["reason"] == "interrupted" and not summaries[-1]["finished"]
 
 
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="watches /proc/PID/maps")
+def test_ctrl_c_while_the_ground_station_is_still_importing_ends_quietly(tmp_path, tcp_port):
+    """A Ctrl-C in the first seconds, while torch and the rest load, is answered like one later:
+    exit 130 and one line, no traceback. The signal goes the moment torch's library is mapped, so
+    it lands inside the module's imports (not before them, not after)."""
+    from pathlib import Path
+
+    p = subprocess.Popen([PY, "-m", "mission.ground_station", "--sitl", "--scenario", "test",
+                          "--log-dir", str(tmp_path), "--zenoh-listen", f"tcp/127.0.0.1:{tcp_port}"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    maps = Path(f"/proc/{p.pid}/maps")
+    deadline = time.monotonic() + 60
+    try:
+        while time.monotonic() < deadline and p.poll() is None and "libtorch" not in maps.read_text():
+            time.sleep(0.002)
+        assert p.poll() is None, "the ground station ended before torch loaded"
+        p.send_signal(signal.SIGINT)
+        out, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 130, err
+    assert "Traceback" not in err and "interrupted while starting" in err, err
+    assert not any(tmp_path.iterdir())  # nothing was started, so nothing to clean up
+
+
 def _outside_sitl(speedup: str, *extra: str):
     """``python -m sitl --scenario test`` started by someone else, sending MAVLink to a free UDP port."""
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
