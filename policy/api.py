@@ -102,8 +102,11 @@ class SartsaPolicy:
         at load time, and not inside the mission's first decision (measured: ~0.45 s on that one decision)."""
         side = int(round(self.n_cells ** 0.5))
         m = MapSpec(side, self.n_cells // max(side, 1), 10.0)
+        # a tanker with a pose (if the net was trained with one), so the planner's compiled Dubins
+        # bound loads too (measured: ~15 ms on the first real decision without it)
+        heading = 0.5 if self.planner_features else None
         inp = ObservationInput(0.0, m, (KnownFire(0, 5.0, 5.0, 100.0, 1.0, 0, False, 0),), ((0.0, 0.0),),
-                               (TankerInfo(0.0, 0.0, 0.0, 1),), 0)
+                               (TankerInfo(-300.0, -100.0, 0.0, 1, heading_rad=heading, battery_left_s=3000.0),), 0)
         try:
             self.q_values(inp)
         except PolicyError:  # a non-square map: the first real decision compiles instead

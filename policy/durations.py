@@ -411,9 +411,11 @@ def tanker_rows(tankers) -> np.ndarray:
 def planner_service_bounds_fast(tankers, e_m, n_m, speed_m_s, speed_std_m_s, now_s, team: TeamModel,
                                 pc: np.ndarray | None = None) -> np.ndarray:
     """:func:`planner_service_bounds`, compiled (same numbers, bit for bit; ``pc``: :func:`planner_constants`)."""
-    e_m, n_m = np.asarray(e_m, dtype=float), np.asarray(n_m, dtype=float)
-    sp, sd = np.asarray(speed_m_s, dtype=float), np.asarray(speed_std_m_s, dtype=float)
-    now = np.asarray(now_s, dtype=float)
+    # contiguous: the callers pass column views, and one layout means one compiled signature
+    # (which the policy's load-time warm-up then covers)
+    e_m, n_m = np.ascontiguousarray(e_m, dtype=float), np.ascontiguousarray(n_m, dtype=float)
+    sp, sd = np.ascontiguousarray(speed_m_s, dtype=float), np.ascontiguousarray(speed_std_m_s, dtype=float)
+    now = np.ascontiguousarray(now_s, dtype=float)
     pc = planner_constants(team) if pc is None else pc
     best, searched = _service_bounds_kernel(e_m, n_m, sp, sd, now, tanker_rows(tankers), pc)
     if searched.any():  # rare: a tanker close to the fire; the reference handles these fires

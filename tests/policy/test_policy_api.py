@@ -152,3 +152,52 @@ def test_train_config_has_one_encoder_and_the_two_shipped_credit_modes():
     for gone in ("encoder", "guide", "gamma_unit"):
         with pytest.raises(TypeError):
             TrainConfig(**{gone: "x"})
+
+
+_FIRST_DECISION = r"""
+import json, sys
+import numba
+from contracts.scenario import load_scenario
+from policy import load_policy
+from policy.encoding import KnownFire, MapSpec, ObservationInput, TankerInfo
+import planner.dubins, policy.durations, policy.qnet, policy.relative
+
+def compiled():
+    mods = (planner.dubins, policy.durations, policy.qnet, policy.relative)
+    return {f"{m.__name__}.{k}": len(v.signatures) for m in mods
+            for k, v in vars(m).items() if isinstance(v, numba.core.registry.CPUDispatcher)}
+
+sc = load_scenario(sys.argv[1])
+pol = load_policy("sartsa", sc)
+before = compiled()
+side = sc.map.width_cells
+inp = ObservationInput(12.0, MapSpec(side, sc.map.height_cells, sc.map.cell_size_m),
+                       (KnownFire(0, 300.0, 250.0, 120.0, 2.0, 0, False, 0),
+                        KnownFire(1, 80.0, 400.0, 60.0, 1.0, 0, True, 3)),
+                       ((100.0, 100.0), (200.0, 50.0)),
+                       (TankerInfo(-900.0, -300.0, 0.0, 4, heading_rad=0.5, battery_left_s=3000.0),
+                        TankerInfo(-500.0, 200.0, 40.0, 2, heading_rad=2.0, battery_left_s=1000.0)), 1)
+pol.act(inp, None)
+print(json.dumps({"before": before, "after": compiled()}))
+"""
+
+
+@pytest.mark.parametrize("scenario", ["demo", "paper"])
+def test_loading_the_shipped_policy_readies_every_kernel_its_first_decision_uses(scenario):
+    """The load-time warm-up covers the decision path (encoder, Q kernel and, for tankers with a
+    pose, the planner's compiled Dubins bound): in a fresh process, the first real decision after
+    ``load_policy`` adds no compiled signature to any numba kernel (no compile or cache load
+    inside the mission's first decision)."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parents[2]
+    out = subprocess.run([sys.executable, "-c", _FIRST_DECISION, scenario], cwd=repo, capture_output=True, text=True,
+                         env=dict(os.environ, PYTHONPATH=str(repo)), timeout=300)
+    assert out.returncode == 0, out.stderr
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    grown = {k: (res["before"].get(k, 0), n) for k, n in res["after"].items() if n != res["before"].get(k, 0)}
+    assert not grown, grown
+    assert any(n > 0 for n in res["before"].values())  # the warm-up did compile or load something
