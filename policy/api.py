@@ -22,7 +22,7 @@ from .qnet import FactoredQNet, NumpyQ
 from .relative import ENCODER
 from .sartsa import CREDITS, featurize_for, greedy_action
 
-__all__ = ["PolicyError", "SartsaPolicy", "load_policy", "save_checkpoint", "load_checkpoint",
+__all__ = ["PolicyError", "SartsaPolicy", "load_policy", "shipped_checkpoint", "save_checkpoint", "load_checkpoint",
            "DEFAULT_CHECKPOINT", "CHECKPOINT_DIR", "POLICY_NAMES"]
 
 CHECKPOINT_DIR = Path(__file__).with_name("checkpoints")
@@ -136,6 +136,12 @@ class SartsaPolicy:
         return greedy_action(q, allowed_options(self._last_features.f, True))
 
 
+def shipped_checkpoint(scenario) -> Path:
+    """The file ``"sartsa"`` names for ``scenario``: ``checkpoints/sartsa_<name>.pt``, else the default."""
+    own = CHECKPOINT_DIR / f"sartsa_{scenario.name}.pt"
+    return own if own.is_file() else DEFAULT_CHECKPOINT
+
+
 def load_policy(spec: str, scenario):
     """Build the policy named by ``spec`` for ``scenario`` (see the module docstring)."""
     from .baselines import CoopGreedy, EpsilonGreedy, Myopic
@@ -152,8 +158,7 @@ def load_policy(spec: str, scenario):
         except ValueError as exc:
             raise PolicyError(f"bad policy spec {spec!r}: {exc}") from None
     if s == "sartsa":
-        own = CHECKPOINT_DIR / f"sartsa_{scenario.name}.pt"
-        path = own if own.is_file() else DEFAULT_CHECKPOINT
+        path = shipped_checkpoint(scenario)
     elif s.endswith(".pt") or "/" in s or Path(s).exists():
         path = Path(s)
     else:

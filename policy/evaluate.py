@@ -18,6 +18,7 @@ episode limit when not reached; the report counts censored trials).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -28,7 +29,7 @@ import numpy as np
 
 from contracts.scenario import ScenarioError, load_scenario
 
-from .api import PolicyError, load_policy
+from .api import PolicyError, load_policy, shipped_checkpoint
 from .discrete_event import EnvConfig, EpisodeMetrics, FirefightCore
 from .dispatch import DURING_SERVICE
 from .parallel import ParallelError, SerialExecutor, add_cli_args, make_executor
@@ -289,7 +290,7 @@ def sweep_row(job: tuple) -> dict:
 
 def run_sweep(base_scenario, name: str, trials: int, seed: int, episodes: int, out_dir: Path, quiet: bool,
               work_dir: Path | None = None, credit: str | None = None, executor=None,
-              env: EnvConfig | None = None) -> dict:
+              env: EnvConfig | None = None, learner: TrainConfig | None = None) -> dict:
     """Train a fresh MA-SARTSA per configuration, then evaluate it; times per episode (Fig. 9, Tab. II/III).
 
     With a parallel ``executor`` the configurations run side by side (one job each; seeds are the row's own,
@@ -297,7 +298,8 @@ def run_sweep(base_scenario, name: str, trials: int, seed: int, episodes: int, o
     """
     if name not in SWEEPS:
         raise ValueError(f"unknown sweep {name!r}; choose from {', '.join(SWEEPS)}")
-    cfg = TrainConfig(episodes=episodes, seed=seed, eval_every=0, **({"credit": credit} if credit else {}))
+    cfg = dataclasses.replace(learner or TrainConfig(), episodes=episodes, seed=seed, eval_every=0,
+                              **({"credit": credit} if credit else {}))
     jobs = []
     for label, ov in SWEEPS[name]:
         run_dir = (work_dir or out_dir) / f"sweep_{name}" / label.replace(" ", "_").replace(",", "")
@@ -306,7 +308,28 @@ def run_sweep(base_scenario, name: str, trials: int, seed: int, episodes: int, o
     rows = (executor or SerialExecutor()).map(sweep_row, jobs)
     for r, (label, _) in zip(rows, SWEEPS[name]):
         r["config"] = label
-    return {"sweep": name, "trials": trials, "episodes": episodes, "seed": seed, "credit": cfg.credit, "rows": rows}
+    return {"sweep": name, "trials": trials, "episodes": episodes, "seed": seed, "credit": cfg.credit,
+            "train_config": dataclasses.asdict(cfg), "rows": rows}
+
+
+def learner_like(spec: str) -> TrainConfig:
+    """``--sweep-train-like``: the learner settings a checkpoint was trained with (its meta's train_config;
+    ``sartsa`` = the shipped one of the scenario), for the sweep's fresh trainings. Episodes, seed and
+    evaluation come from the sweep; a field the checkpoint does not record keeps TrainConfig's default."""
+    from .api import load_checkpoint
+
+    _, meta = load_checkpoint(spec)
+    known = {f.name for f in dataclasses.fields(TrainConfig)}
+    tc = {k: v for k, v in meta.get("train_config", {}).items() if k in known}
+    return TrainConfig(**tc)
+
+
+def _learner_line(tc: dict) -> str:
+    opts = [f"mask serviced fires: {'yes' if tc.get('mask_serviced') else 'no'}",
+            f"target: {tc.get('target', 'sarsa')}",
+            f"explore-return feature: {'yes' if tc.get('explore_return') else 'no'}"]
+    return (f"Learner of every row: {tc['credit']} credit, {tc['updates_per_episode']} replay updates per episode, "
+            + ", ".join(opts) + ".")
 
 
 def write_sweep_report(sw: dict, out_dir: Path, command: str) -> Path:
@@ -315,6 +338,7 @@ def write_sweep_report(sw: dict, out_dir: Path, command: str) -> Path:
          "Regenerate with:", "", "```", command, "```", "",
          "Each row trains a fresh MA-SARTSA for the configuration (fewer episodes than the shipped "
          "policy when the row says so) and evaluates it greedily; myopic on the same worlds for scale.", "",
+         *([_learner_line(sw["train_config"]), ""] if "train_config" in sw else []),
          "| configuration | MA-SARTSA reward (mean +- std) | myopic reward | time to extinguish [s] "
          "| training [s/ep] | prediction [s/ep] |", "|---|---|---|---|---|---|"]
     for r in sw["rows"]:
@@ -348,6 +372,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sweep-episodes", type=int, default=300, help="training episodes per sweep configuration")
     ap.add_argument("--sweep-credit", choices=CREDITS, default=None,
                     help="reward credit of the sweep's training runs (default: TrainConfig's)")
+    ap.add_argument("--sweep-train-like", default=None, metavar="CHECKPOINT",
+                    help="train the sweep's rows with the learner settings of this checkpoint (credit, learner "
+                         "options, updates per episode; 'sartsa' = the scenario's shipped one); default: TrainConfig's")
     ap.add_argument("--work-dir", type=Path, default=Path("logs/policy_sweeps"),
                     help="where sweep training runs (checkpoints, metrics) go")
     ap.add_argument("--quiet", action="store_true")
@@ -362,8 +389,13 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         sc = load_scenario(args.scenario, **_overrides(args.set))
+        if args.sweep_train_like is not None:
+            spec = args.sweep_train_like
+            args.sweep_learner = learner_like(str(shipped_checkpoint(sc)) if spec == "sartsa" else spec)
+        else:
+            args.sweep_learner = None
         executor = make_executor(args.workers, args.ray_address)
-    except (ScenarioError, ParallelError, ValueError) as exc:
+    except (ScenarioError, ParallelError, PolicyError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     try:
@@ -371,7 +403,8 @@ def main(argv: list[str] | None = None) -> int:
             return _all_figures(sc, args, cmd, executor)
         if args.sweep:
             sw = run_sweep(sc, args.sweep, args.trials, args.seed, args.sweep_episodes, args.report, args.quiet,
-                           args.work_dir, args.sweep_credit, executor=executor, env=env_from_args(args))
+                           args.work_dir, args.sweep_credit, executor=executor, env=env_from_args(args),
+                           learner=args.sweep_learner)
             path = write_sweep_report(sw, args.report, cmd)
             data = sw
         else:
@@ -429,7 +462,7 @@ def _all_figures(sc, args, cmd: str, executor=None) -> int:
                                                             default=_json_default))
     for name in sorted(SWEEPS):
         sw = run_sweep(sc, name, args.trials, args.seed, args.sweep_episodes, args.report, args.quiet,
-                       args.work_dir, args.sweep_credit, executor=executor, env=env)
+                       args.work_dir, args.sweep_credit, executor=executor, env=env, learner=args.sweep_learner)
         paths.append(write_sweep_report(sw, args.report, cmd))
         (args.report / f"sweep_{name}.json").write_text(json.dumps(_finite(sw), indent=1, allow_nan=False,
                                                                     default=_json_default))

@@ -8,7 +8,7 @@ from scipy import stats
 
 from contracts.scenario import load_scenario
 from policy import PolicyError, load_policy
-from policy.api import DEFAULT_CHECKPOINT
+from policy.api import CHECKPOINT_DIR, DEFAULT_CHECKPOINT
 from policy.baselines import CoopGreedy, EpsilonGreedy, Myopic
 from policy.discrete_event import FirefightCore
 from policy.evaluate import add_stats, evaluate, run_sweep, write_report, write_sweep_report
@@ -107,6 +107,27 @@ def test_sweep_code_path_runs(tmp_path):
     path = write_sweep_report(sw, tmp_path / "new" / "report", "python -m policy.evaluate --sweep fov")
     table = [ln for ln in path.read_text().splitlines() if ln.startswith("| FOV")]
     assert [ln.split(" | ")[0] for ln in table] == ["| FOV 1x1", "| FOV 3x3", "| FOV 5x5"]
+
+
+def test_sweep_rows_train_like_a_checkpoint(tmp_path):
+    """``--sweep-train-like``: every row's fresh training uses the checkpoint's learner settings (read
+    back from each row's own checkpoint), with the sweep's episodes and seed."""
+    from policy.api import load_checkpoint
+    from policy.evaluate import learner_like
+
+    shipped = load_checkpoint(CHECKPOINT_DIR / "sartsa_paper.pt")[1]["train_config"]
+    like = learner_like(str(CHECKPOINT_DIR / "sartsa_paper.pt"))
+    sw = run_sweep(load_scenario("test"), "exploration", trials=2, seed=3, episodes=2, out_dir=tmp_path, quiet=True,
+                   learner=like)
+    assert sw["train_config"]["episodes"] == 2 and sw["credit"] == shipped["credit"]
+    for run in sorted((tmp_path / "sweep_exploration").iterdir()):
+        tc = load_checkpoint(run / "checkpoint.pt")[1]["train_config"]
+        assert (tc["episodes"], tc["seed"], tc["eval_every"]) == (2, 3, 0)
+        for k in ("credit", "mask_serviced", "target", "explore_return", "updates_per_episode", "lr", "batch_size"):
+            assert tc[k] == shipped[k], k
+    assert shipped["mask_serviced"] and shipped["explore_return"]  # the check above is not about defaults
+    with pytest.raises(PolicyError, match="nope.pt"):
+        learner_like(str(tmp_path / "nope.pt"))
 
 
 def test_epsilon_greedy_frequencies():
