@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from .durations import TeamModel
-from .encoding import KnownFire, MapSpec, ObservationInput, TankerInfo, allowed_options
+from .encoding import SERVICED_COLUMN, KnownFire, MapSpec, ObservationInput, TankerInfo, allowed_options
 from .qnet import FactoredQNet, NumpyQ
 from .relative import ENCODER
 from .sartsa import CREDITS, featurize_for, greedy_action
@@ -131,8 +131,10 @@ class SartsaPolicy:
     def act(self, inp: ObservationInput, rng: np.random.Generator) -> int:
         q = self.q_values(inp)
         self.last_q_values = q  # the ground station publishes these with each decision
-        if not self.mask_serviced:
-            return int(np.argmax(q))
+        # ``ndarray.argmax``/``.any`` rather than ``np.argmax``/``allowed_options``: the same choice, ~2 us
+        # less per decision (the mission's ~800 decisions an episode; docs/BENCHMARKS.md "policy")
+        if not self.mask_serviced or not self._last_features.f[1:, SERVICED_COLUMN].any():
+            return int(q.argmax())  # nothing masked
         return greedy_action(q, allowed_options(self._last_features.f, True))
 
 
