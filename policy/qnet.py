@@ -13,7 +13,9 @@ layer is split by input part, ``W x + b = W_o o + W_g g + b + sum_s W_a[:, rows_
 ``action_slots``, ``pool_cells``) are stored in every checkpoint's ``arch``.
 
 :func:`dense_forward` is the plain dense forward of the same weights (for tests and the benchmark);
-:class:`NumpyQ` is a float32 numpy copy used for acting (faster than torch for tiny batches).
+:class:`NumpyQ` is a float32 numpy copy used for acting (faster than torch for tiny batches);
+:meth:`NumpyQ.expected_q_batch` computes the learner's "expected" targets of a whole replay batch in
+one compiled call.
 """
 
 from __future__ import annotations
@@ -127,6 +129,21 @@ class NumpyQ:
         return _q_all_kernel(obs_index, obs_value, g, cells, f, self.w_obs, self.w_act, self.w_g, self.b1,
                              self.w_f, self.w2, self.b2, self.w3, self.b3)
 
+    def expected_q_batch(self, obs_index, obs_offsets, obs_value, g, cells, f, cand_offsets, skip, eps: float,
+                         mask_column: int) -> np.ndarray:
+        """``(1 - eps) max_a Q(o, a) + eps mean_a Q(o, a)`` over the allowed candidates of each of B observations
+        (float64; 0.0 where ``skip``), the float64 numbers of the per-item numpy form
+        ``q = q_all(...).astype(float64); qa = q[ok]; (1 - eps) * qa.max() + eps * qa.mean()``, bit for bit.
+
+        The B observations are stacked: item ``i``'s map inputs are ``obs_index[obs_offsets[i]:obs_offsets[i + 1]]``
+        (``obs_offsets`` has B + 1 entries), its globals ``g[i]``, its candidates' rows
+        ``cells[cand_offsets[i]:cand_offsets[i + 1]]`` and features ``f[...]``. A candidate ``c > 0`` is allowed
+        unless ``mask_column >= 0`` and ``f[c, mask_column] != 0`` (``policy.encoding.allowed_options``).
+        """
+        return _expected_q_kernel(obs_index, obs_offsets, obs_value, g, cells, f, cand_offsets, skip, float(eps),
+                                  int(mask_column), self.w_obs, self.w_act, self.w_g, self.b1, self.w_f, self.w2,
+                                  self.b2, self.w3, self.b3)
+
     def q_all_numpy(self, obs_index, obs_value, g, cells, f) -> np.ndarray:
         base = obs_value @ self.w_obs[obs_index] + g @ self.w_g + self.b1
         rows = np.where(cells < 0, self.n_act, cells)
@@ -178,3 +195,104 @@ def _q_all_loops(obs_index, obs_value, g, rows, f, w_obs, w_act, w_g, b1, w_f, w
 
 
 _q_all_kernel = numba.njit(cache=True)(_q_all_loops)
+
+
+@numba.njit(cache=True)
+def _pairwise_block(a, lo, n):
+    """numpy's ``pairwise_sum_DOUBLE`` of ``a[lo:lo + n]`` for ``n <= 128``: a plain loop from 0.0 below 8
+    items, else 8 partial sums, combined as ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7)), then the rest."""
+    if n < 8:
+        res = 0.0
+        for i in range(lo, lo + n):
+            res += a[i]
+        return res
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = 8
+    end8 = n - n % 8
+    while i < end8:
+        r0 += a[lo + i]
+        r1 += a[lo + i + 1]
+        r2 += a[lo + i + 2]
+        r3 += a[lo + i + 3]
+        r4 += a[lo + i + 4]
+        r5 += a[lo + i + 5]
+        r6 += a[lo + i + 6]
+        r7 += a[lo + i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[lo + i]
+        i += 1
+    return res
+
+
+@numba.njit(cache=True)
+def _pairwise_sum(a, lo, n):
+    """numpy's float64 ``add.reduce`` of ``a[lo:lo + n]`` without the initial 0.0 (``pairwise_sum_DOUBLE``):
+    :func:`_pairwise_block` up to 128 items, above that the sum of two halves, the first cut at a multiple of 8.
+
+    The halving is done with an explicit stack, not recursion: a cached numba function that recurses
+    crashed here when loaded from the cache (a fresh compile did not)."""
+    if n <= 128:
+        return _pairwise_block(a, lo, n)
+    f_lo = np.empty(128, dtype=np.int64)  # frames: start, length, stage (0: new, 1: left done, 2: both done)
+    f_n = np.empty(128, dtype=np.int64)
+    f_st = np.empty(128, dtype=np.int64)
+    vals = np.empty(128, dtype=np.float64)  # the finished sums, a stack
+    f_lo[0], f_n[0], f_st[0] = lo, n, 0
+    sp, vp = 1, 0
+    while sp > 0:
+        t = sp - 1
+        s0, m, st = f_lo[t], f_n[t], f_st[t]
+        if m <= 128:
+            vals[vp] = _pairwise_block(a, s0, m)
+            vp += 1
+            sp -= 1
+            continue
+        m2 = m // 2
+        m2 -= m2 % 8
+        if st == 0:
+            f_st[t] = 1
+            f_lo[sp], f_n[sp], f_st[sp] = s0, m2, 0
+            sp += 1
+        elif st == 1:
+            f_st[t] = 2
+            f_lo[sp], f_n[sp], f_st[sp] = s0 + m2, m - m2, 0
+            sp += 1
+        else:
+            vals[vp - 2] = vals[vp - 2] + vals[vp - 1]
+            vp -= 1
+            sp -= 1
+    return vals[0]
+
+
+@numba.njit(cache=True)
+def _expected_q_kernel(obs_index, obs_off, obs_value, g, cells, f, cand_off, skip, eps, mask_column,
+                       w_obs, w_act, w_g, b1, w_f, w2, b2, w3, b3):
+    """:meth:`NumpyQ.expected_q_batch`: per item, the compiled ``q_all`` (same kernel, same numbers), then the
+    allowed values as float64, their max (NaN propagates, as ``ndarray.max``) and numpy's mean (0.0 + pairwise
+    sum, divided by the count)."""
+    n = g.shape[0]
+    out = np.zeros(n, dtype=np.float64)
+    for i in range(n):
+        if skip[i]:
+            continue
+        c0, c1 = cand_off[i], cand_off[i + 1]
+        q = _q_all_kernel(obs_index[obs_off[i]:obs_off[i + 1]], obs_value[obs_off[i]:obs_off[i + 1]], g[i],
+                          cells[c0:c1], f[c0:c1], w_obs, w_act, w_g, b1, w_f, w2, b2, w3, b3)
+        qa = np.empty(c1 - c0, dtype=np.float64)
+        k = 0
+        for c in range(c1 - c0):
+            if c == 0 or mask_column < 0 or f[c0 + c, mask_column] == 0.0:
+                qa[k] = np.float64(q[c])
+                k += 1
+        mx = qa[0]
+        for c in range(1, k):
+            x = qa[c]
+            if x > mx or np.isnan(x):
+                if not np.isnan(mx):
+                    mx = x
+        mean = (0.0 + _pairwise_sum(qa, 0, k)) / k
+        out[i] = (1.0 - eps) * mx + eps * mean
+    return out

@@ -30,6 +30,7 @@ from .encoding import (
     K_MAPS,
     N_ACTION_FEATURES,
     N_GLOBAL,
+    SERVICED_COLUMN,
     MapSpec,
     ObservationInput,
     action_features,
@@ -227,6 +228,23 @@ def _batch(pairs: list[tuple[Features, int]]):
     )
 
 
+def _offsets(arrays: list[np.ndarray]) -> np.ndarray:
+    """``[0, len(a_0), len(a_0) + len(a_1), ...]`` (``len(arrays) + 1`` entries): the starts once concatenated."""
+    n = len(arrays)
+    offs = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.fromiter(map(len, arrays), dtype=np.int64, count=n), out=offs[1:])
+    return offs
+
+
+def _stack_all(feats: list[Features]):
+    """The observations of ``feats`` with ALL their candidates, stacked for ``NumpyQ.expected_q_batch``."""
+    idx = [p.obs_index for p in feats]
+    f = [p.f for p in feats]
+    return (np.concatenate(idx), _offsets(idx), np.concatenate([p.obs_value for p in feats]),
+            np.concatenate([p.g for p in feats]).reshape(len(feats), -1), np.concatenate([p.cells for p in feats]),
+            np.concatenate(f), _offsets(f))
+
+
 class Learner:
     """Q network, target network, optimisers and the Eq. 9 update."""
 
@@ -254,14 +272,25 @@ class Learner:
             self._np = NumpyQ(self.net)
         return self._np.q_all(feats.obs_index, feats.obs_value, feats.g, feats.cells, feats.f)
 
-    def expected_target_q(self, feats: Features) -> float:
-        """``sum_a pi(a | o_j) Q*(o_j, a)`` under the epsilon-greedy policy over the allowed options."""
+    def _target_np(self) -> NumpyQ:
         if self._np_target is None:
             self._np_target = NumpyQ(self.target)
+        return self._np_target
+
+    def expected_target_q(self, feats: Features) -> float:
+        """``sum_a pi(a | o_j) Q*(o_j, a)`` under the epsilon-greedy policy over the allowed options.
+
+        The readable form of one item; the update uses :meth:`expected_targets` (the same numbers, bit for bit)."""
+        self._target_np()
         q = self._np_target.q_all(feats.obs_index, feats.obs_value, feats.g, feats.cells, feats.f).astype(np.float64)
         ok = allowed_options(feats.f, self.cfg.mask_serviced)
         qa = q[ok]
         return float((1.0 - self.eps) * qa.max() + self.eps * qa.mean())
+
+    def expected_targets(self, feats: list[Features], done: np.ndarray) -> np.ndarray:
+        """:meth:`expected_target_q` of every ``feats[k]`` (0.0 where ``done[k]``), float64, in one compiled call."""
+        return self._target_np().expected_q_batch(*_stack_all(feats), done, self.eps,
+                                                  SERVICED_COLUMN if self.cfg.mask_serviced else -1)
 
     def loss_on(self, batch: list) -> torch.Tensor:
         x_i = _batch([(b[0], b[1]) for b in batch])
@@ -269,7 +298,8 @@ class Learner:
         disc = torch.tensor([0.0 if b[6] else self.gamma ** b[3] for b in batch], dtype=torch.float32)
         with torch.no_grad():
             if self.cfg.target == "expected":
-                q_j = torch.tensor([0.0 if b[6] else self.expected_target_q(b[4]) for b in batch], dtype=torch.float32)
+                done = np.fromiter((b[6] for b in batch), dtype=bool, count=len(batch))
+                q_j = torch.from_numpy(self.expected_targets([b[4] for b in batch], done).astype(np.float32))
             else:
                 q_j = self.target(*_batch([(b[4], b[5]) for b in batch]))
             y = b_i + disc * q_j
