@@ -293,12 +293,15 @@ class Learner:
                                                   SERVICED_COLUMN if self.cfg.mask_serviced else -1)
 
     def loss_on(self, batch: list) -> torch.Tensor:
+        n = len(batch)
         x_i = _batch([(b[0], b[1]) for b in batch])
-        b_i = torch.tensor([b[2] for b in batch], dtype=torch.float32)
-        disc = torch.tensor([0.0 if b[6] else self.gamma ** b[3] for b in batch], dtype=torch.float32)
+        # the float32 roundings of the same numbers as torch.tensor(list, dtype=torch.float32), with less overhead
+        b_i = torch.from_numpy(np.fromiter((b[2] for b in batch), dtype=np.float32, count=n))
+        disc = torch.from_numpy(np.fromiter((0.0 if b[6] else self.gamma ** b[3] for b in batch), dtype=np.float32,
+                                            count=n))
         with torch.no_grad():
             if self.cfg.target == "expected":
-                done = np.fromiter((b[6] for b in batch), dtype=bool, count=len(batch))
+                done = np.fromiter((b[6] for b in batch), dtype=bool, count=n)
                 q_j = torch.from_numpy(self.expected_targets([b[4] for b in batch], done).astype(np.float32))
             else:
                 q_j = self.target(*_batch([(b[4], b[5]) for b in batch]))
