@@ -117,22 +117,14 @@ def _act_profile(sc, n: int):
     """Thread time per part of ``Policy.act`` over ``n`` episodes (other seeds than the timing pass)."""
     from policy.api import load_policy
     from policy.discrete_event import FirefightCore
+    from policy.rollout import run_policy_episode
 
     pol = load_policy("sartsa", sc)
     core = FirefightCore(sc)
     rng = np.random.default_rng(0)
-    total = 0.0
-    decisions = 0
     with _Parts(_ACT_PARTS) as parts:
-        for k in range(n):
-            core.reset(30_000_500 + k)
-            while not core.done:
-                inp = core.observation_input()
-                c0 = time.thread_time()
-                a = pol.act(inp, rng)
-                total += time.thread_time() - c0
-                core.step(a)
-                decisions += 1
+        total = sum(run_policy_episode(core, 30_000_500 + k, pol, rng, clock=time.thread_time)[1] for k in range(n))
+    decisions = parts.calls[_ACT_PARTS[0][0]]  # the rows are built once per decision
     return total / n, parts, decisions / n
 
 

@@ -20,15 +20,16 @@ __all__ = ["run_policy_episode", "run_learning_episode"]
 
 
 def run_policy_episode(core: FirefightCore, seed: int, policy,
-                       rng: np.random.Generator) -> tuple[EpisodeMetrics, float]:
-    """One episode with ``policy``; returns the metrics and the seconds spent inside ``policy.act``."""
+                       rng: np.random.Generator, clock=time.perf_counter) -> tuple[EpisodeMetrics, float]:
+    """One episode with ``policy``; returns the metrics and the seconds spent inside ``policy.act``
+    (by ``clock``: wall time, or e.g. ``time.thread_time`` for CPU time)."""
     core.reset(seed)
     t_pol = 0.0
     while not core.done:
         inp = core.observation_input()
-        t0 = time.perf_counter()
+        t0 = clock()
         a = policy.act(inp, rng)
-        t_pol += time.perf_counter() - t0
+        t_pol += clock() - t0
         core.step(a)
     return core.metrics(), t_pol
 
