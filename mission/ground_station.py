@@ -33,6 +33,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -71,6 +72,15 @@ DEFAULT_SITL_SPEEDUP = 20.0  # free-running SITL (--no-lockstep) when the scenar
 LOCKSTEP_COMMAND_TIMEOUT_S = 5.0  # floor of the link's protocol timeouts in lockstep (mission.link)
 LOCKSTEP_TRUTH_WAIT_S = 10.0  # wall s to wait for the referee's truth up to a quantum before going on without
 LOCKSTEP_IDLE_WAIT_S = 30.0  # wall s to wait for a quantum's commands to be answered before confirming anyway
+
+
+class Terminated(BaseException):  # noqa: N818 - a signal, like KeyboardInterrupt, not an error
+    """SIGTERM (``kill``, ``systemctl stop``, ``docker stop``): the same clean stop as a Ctrl-C."""
+
+
+def _on_sigterm(signum, frame):
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)  # once: a repeated SIGTERM must not cut the cleanup short
+    raise Terminated
 
 
 class StartError(RuntimeError):
@@ -505,6 +515,8 @@ class GroundStation:
         sys.setswitchinterval(0.001)
         progress = _Progress()
         finished, reason, code = False, "error", 1
+        main_thread = threading.current_thread() is threading.main_thread()  # where signal handlers live
+        old_sigterm = signal.signal(signal.SIGTERM, _on_sigterm) if main_thread else None
         try:
             self._open()
             say(f"run {self.run_id}: logging to {self.dir}")
@@ -519,12 +531,18 @@ class GroundStation:
             code = 0 if finished else 1
         except KeyboardInterrupt:
             finished, reason, code = False, "interrupted", 130
+        except Terminated:
+            finished, reason, code = False, "terminated (SIGTERM)", 143
         except (StartError, LinkError, BusError, FoxgloveError) as exc:
             print(f"error: {exc}", file=sys.stderr)
             finished, reason, code = False, str(exc), 2 if isinstance(exc, (LinkError, BusError, FoxgloveError)) else 1
         finally:
             progress.end()
-            self._finish(finished, reason)
+            try:
+                self._finish(finished, reason)
+            finally:
+                if main_thread:  # an in-process caller gets its own handler back
+                    signal.signal(signal.SIGTERM, old_sigterm)
         return code
 
     def _finish(self, finished: bool, reason: str) -> None:

@@ -120,6 +120,36 @@ def test_ctrl_c_stops_the_sitl_child_and_leaves_a_complete_log(tmp_path, tcp_por
     assert summaries and summaries[-1]["reason"] == "interrupted" and not summaries[-1]["finished"]
 
 
+@pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
+def test_sigterm_stops_as_cleanly_as_ctrl_c_even_when_repeated(tmp_path, tcp_port):
+    """``kill``/``systemctl stop``/``docker stop`` send SIGTERM: the same clean stop as a Ctrl-C (the
+    SITL child stopped, the log closed with its summary), exit 143. A second SIGTERM during the
+    cleanup (as a supervisor may send) does not cut it short."""
+    p = subprocess.Popen([PY, "-m", "mission.ground_station", "--sitl", "--scenario", "test", "--policy", "myopic",
+                          "--speedup", "5", "--log-dir", str(tmp_path), "--zenoh-listen", f"tcp/127.0.0.1:{tcp_port}"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:  # wait until the mission is flying
+        line = p.stdout.readline()
+        if "1:GUIDED" in line or "1:LOITER" in line:
+            break
+    p.send_signal(signal.SIGTERM)
+    time.sleep(0.3)
+    if p.poll() is None:
+        p.send_signal(signal.SIGTERM)
+    out, err = p.communicate(timeout=90)
+    assert p.returncode == 143, err
+    assert "Traceback" not in err and "terminated (SIGTERM)" in out
+    (run_dir,) = tmp_path.iterdir()
+    assert "SITL done" in (run_dir / "sitl.log").read_text()
+    (mcap_path,) = run_dir.glob("*.mcap")
+    with open(mcap_path, "rb") as f:
+        reader = make_reader(f)
+        assert reader.get_summary() is not None
+        summaries = [json.loads(m.data) for _, ch, m in reader.iter_messages(topics=["/summary"])]
+    assert summaries and summaries[-1]["reason"] == "terminated (SIGTERM)" and not summaries[-1]["finished"]
+
+
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="watches /proc/PID/maps")
 def test_ctrl_c_while_the_ground_station_is_still_importing_ends_quietly(tmp_path, tcp_port):
     """A Ctrl-C in the first seconds, while torch and the rest load, is answered like one later:
