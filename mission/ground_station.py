@@ -37,6 +37,12 @@ import threading
 import time
 from pathlib import Path
 
+
+def _interrupted_while_starting() -> int:
+    print("interrupted while starting", file=sys.stderr)
+    return 130
+
+
 try:  # the heavy imports (torch, scipy, zenoh: 2-4 s): a Ctrl-C meanwhile ends as quietly as one later
     from contracts import topics
     from contracts.bus import DEFAULT_LISTEN, Bus, BusError
@@ -62,8 +68,7 @@ try:  # the heavy imports (torch, scipy, zenoh: 2-4 s): a Ctrl-C meanwhile ends 
 except KeyboardInterrupt:
     if __name__ != "__main__":
         raise
-    print("interrupted while starting", file=sys.stderr)
-    raise SystemExit(130) from None
+    raise SystemExit(_interrupted_while_starting()) from None
 
 __all__ = ["main", "GroundStation", "build_parser", "run_id_for"]
 
@@ -656,6 +661,5 @@ if __name__ == "__main__":
     try:
         code = main()
     except KeyboardInterrupt:  # before the mission's own handler (reading the scenario, loading the policy)
-        print("interrupted while starting", file=sys.stderr)
-        code = 130
+        code = _interrupted_while_starting()
     raise SystemExit(code)

@@ -389,11 +389,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         sc = load_scenario(args.scenario, **_overrides(args.set))
-        if args.sweep_train_like is not None:
-            spec = args.sweep_train_like
-            args.sweep_learner = learner_like(str(shipped_checkpoint(sc)) if spec == "sartsa" else spec)
-        else:
-            args.sweep_learner = None
+        like = args.sweep_train_like
+        args.sweep_learner = None if like is None else learner_like(str(shipped_checkpoint(sc)) if like == "sartsa"
+                                                                    else like)
         executor = make_executor(args.workers, args.ray_address)
     except (ScenarioError, ParallelError, PolicyError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)

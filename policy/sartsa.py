@@ -215,8 +215,7 @@ def _batch(pairs: list[tuple[Features, int]]):
     n = len(pairs)
     feats = [p for p, _ in pairs]
     idx = [p.obs_index for p in feats]
-    offs = np.zeros(n, dtype=np.int64)
-    np.cumsum(np.fromiter(map(len, idx), dtype=np.int64, count=n)[:-1], out=offs[1:])
+    offs = _offsets(idx)[:-1]
     return (
         torch.from_numpy(np.concatenate(idx)),
         torch.from_numpy(offs),

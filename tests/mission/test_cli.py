@@ -93,31 +93,42 @@ def test_run_id_carries_scenario_policy_seed_and_time():
     assert run_id_for("demo", "egreedy:0.8", 7, when) == "demo-egreedy-0.8-s7-20260102T030405Z"
 
 
-def test_ctrl_c_stops_the_sitl_child_and_leaves_a_complete_log(tmp_path, tcp_port):
+def _flying_ground_station(tmp_path, tcp_port) -> tuple[subprocess.Popen, str]:
+    """A ``--sitl`` ground station on the ``test`` scenario, once its mission is flying; and its first line."""
     p = subprocess.Popen([PY, "-m", "mission.ground_station", "--sitl", "--scenario", "test", "--policy", "myopic",
                           "--speedup", "5", "--log-dir", str(tmp_path), "--zenoh-listen", f"tcp/127.0.0.1:{tcp_port}"],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     first = p.stdout.readline()
-    assert first.startswith("run ")
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:  # wait until the mission is flying
         line = p.stdout.readline()
         if "1:GUIDED" in line or "1:LOITER" in line:
             break
+    return p, first
+
+
+def _assert_stopped_cleanly(tmp_path, reason: str) -> None:
+    """The SITL child stopped cleanly and the log is complete, its last summary saying ``reason``."""
+    (run_dir,) = tmp_path.iterdir()
+    assert "SITL done" in (run_dir / "sitl.log").read_text()  # the child stopped cleanly
+    (mcap_path,) = run_dir.glob("*.mcap")
+    with open(mcap_path, "rb") as f:
+        reader = make_reader(f)
+        assert reader.get_summary() is not None
+        summaries = [json.loads(m.data) for _, ch, m in reader.iter_messages(topics=["/summary"])]
+    assert summaries and summaries[-1]["reason"] == reason and not summaries[-1]["finished"]
+
+
+def test_ctrl_c_stops_the_sitl_child_and_leaves_a_complete_log(tmp_path, tcp_port):
+    p, first = _flying_ground_station(tmp_path, tcp_port)
+    assert first.startswith("run ")
     p.send_signal(signal.SIGINT)
     # The claim is a clean stop with a complete log, not its speed: under a loaded 2-core machine
     # the shutdown (SITL child, Zenoh, MCAP close) once took over 30 s.
     out, err = p.communicate(timeout=90)
     assert p.returncode == 130, err
     assert "Traceback" not in err and "interrupted" in out
-    (run_dir,) = tmp_path.iterdir()
-    assert "SITL done" in (run_dir / "sitl.log").read_text()  # the child stopped cleanly on SIGINT
-    (mcap_path,) = run_dir.glob("*.mcap")
-    with open(mcap_path, "rb") as f:
-        reader = make_reader(f)
-        assert reader.get_summary() is not None
-        summaries = [json.loads(m.data) for _, ch, m in reader.iter_messages(topics=["/summary"])]
-    assert summaries and summaries[-1]["reason"] == "interrupted" and not summaries[-1]["finished"]
+    _assert_stopped_cleanly(tmp_path, "interrupted")
 
 
 @pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
@@ -125,14 +136,7 @@ def test_sigterm_stops_as_cleanly_as_ctrl_c_even_when_repeated(tmp_path, tcp_por
     """``kill``/``systemctl stop``/``docker stop`` send SIGTERM: the same clean stop as a Ctrl-C (the
     SITL child stopped, the log closed with its summary), exit 143. A second SIGTERM during the
     cleanup (as a supervisor may send) does not cut it short."""
-    p = subprocess.Popen([PY, "-m", "mission.ground_station", "--sitl", "--scenario", "test", "--policy", "myopic",
-                          "--speedup", "5", "--log-dir", str(tmp_path), "--zenoh-listen", f"tcp/127.0.0.1:{tcp_port}"],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:  # wait until the mission is flying
-        line = p.stdout.readline()
-        if "1:GUIDED" in line or "1:LOITER" in line:
-            break
+    p, _ = _flying_ground_station(tmp_path, tcp_port)
     p.send_signal(signal.SIGTERM)
     time.sleep(0.3)
     if p.poll() is None:
@@ -140,14 +144,7 @@ def test_sigterm_stops_as_cleanly_as_ctrl_c_even_when_repeated(tmp_path, tcp_por
     out, err = p.communicate(timeout=90)
     assert p.returncode == 143, err
     assert "Traceback" not in err and "terminated (SIGTERM)" in out
-    (run_dir,) = tmp_path.iterdir()
-    assert "SITL done" in (run_dir / "sitl.log").read_text()
-    (mcap_path,) = run_dir.glob("*.mcap")
-    with open(mcap_path, "rb") as f:
-        reader = make_reader(f)
-        assert reader.get_summary() is not None
-        summaries = [json.loads(m.data) for _, ch, m in reader.iter_messages(topics=["/summary"])]
-    assert summaries and summaries[-1]["reason"] == "terminated (SIGTERM)" and not summaries[-1]["finished"]
+    _assert_stopped_cleanly(tmp_path, "terminated (SIGTERM)")
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="watches /proc/PID/maps")
