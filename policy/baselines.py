@@ -42,7 +42,14 @@ class Myopic:
     name = "myopic"
 
     def act(self, inp: ObservationInput, rng: np.random.Generator) -> int:
-        mine = [(f.track_id, i) for i, f in enumerate(inp.fires, start=1) if f.found_by == inp.agent_index]
+        return self.choose(inp)
+
+    @staticmethod
+    def choose(inp: ObservationInput, ok: np.ndarray | None = None) -> int:
+        """The rule: the oldest (lowest track id) fire this scout found, among the options ``ok`` allows
+        (default all; option 0, explore, is always allowed); explore if there is none."""
+        mine = [(f.track_id, i) for i, f in enumerate(inp.fires, start=1)
+                if f.found_by == inp.agent_index and (ok is None or ok[i])]
         return min(mine)[1] if mine else 0
 
 

@@ -14,7 +14,7 @@ import numpy as np
 
 from .discrete_event import EpisodeMetrics, FirefightCore
 from .encoding import allowed_options
-from .sartsa import REWARD_SCALE, Features, choose_action, greedy_action
+from .sartsa import REWARD_SCALE, Features, behaviour_choice, choose_action
 
 __all__ = ["run_policy_episode", "run_learning_episode"]
 
@@ -64,7 +64,7 @@ def run_learning_episode(core: FirefightCore, seed: int, learner, eps: float, rn
         inp = core.observation_input()
         feats: Features = learner.featurize(inp, core.team)
         learner.eps = eps  # the "expected" target's policy
-        a = choose_action(learner, feats, eps, rng)
+        a = choose_action(learner, feats, eps, rng, inp)
         if pending[i] is not None and store is not None:
             f_i, a_i, t_i, b_i = pending[i]
             store((f_i, a_i, b_i, core.t - t_i, feats, a, False))
@@ -78,7 +78,9 @@ def run_learning_episode(core: FirefightCore, seed: int, learner, eps: float, rn
             if core.terminated:  # every fire out: nothing left to earn, no bootstrap
                 store((p[0], p[1], p[3], core.t - p[2], p[0], p[1], True))
             else:  # cut at the time limit: the episode did not end, bootstrap from the state at the cut
-                f_end = learner.featurize(core.observation_input(agent=j), core.team)
-                a_end = greedy_action(learner.q_all(f_end), allowed_options(f_end.f, learner.cfg.mask_serviced))
+                inp_end = core.observation_input(agent=j)
+                f_end = learner.featurize(inp_end, core.team)
+                # the behaviour's non-random choice there (Q's greedy option, or the heuristic's)
+                a_end = behaviour_choice(learner, f_end, allowed_options(f_end.f, learner.cfg.mask_serviced), inp_end)
                 store((p[0], p[1], p[3], core.t - p[2], f_end, a_end, False))
     return core.metrics()

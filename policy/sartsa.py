@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from .baselines import Myopic
 from .durations import TeamModel
 from .encoding import (
     K_MAPS,
@@ -49,12 +50,14 @@ from .relative import (
     relative_observation,
 )
 
-__all__ = ["TrainConfig", "Features", "featurize", "featurize_reference", "featurize_for", "make_net", "ReplayBuffer",
+__all__ = ["TrainConfig", "Features", "BEHAVIOURS", "behaviour_choice",
+            "featurize", "featurize_reference", "featurize_for", "make_net", "ReplayBuffer",
            "Learner", "REWARD_SCALE", "CREDITS", "TARGETS", "choose_action", "greedy_action"]
 
 REWARD_SCALE = 0.01
 CREDITS = ("own", "team")  # whose rewards enter scout i's buffer B_i (TrainConfig.credit)
 TARGETS = ("sarsa", "expected")  # TrainConfig.target: the bootstrap of the Eq. 9 target
+BEHAVIOURS = ("egreedy", "myopic")  # TrainConfig.behaviour: the non-random part of the behaviour policy
 
 
 @dataclass(frozen=True)
@@ -88,12 +91,26 @@ class TrainConfig:
     mask_serviced: bool = False
     target: str = "sarsa"
     explore_return: bool = False
+    # The behaviour's non-random part (share 1 - epsilon). "egreedy": the greedy option of Q (Alg. 1). "myopic": the
+    # myopic heuristic's choice among the allowed options, so that SARSA evaluates epsilon-noisy myopic and the net's
+    # greedy policy is one step of policy improvement over it (docs/results/issue14/improve_myopic/).
+    behaviour: str = "egreedy"
 
     def __post_init__(self):
         if self.credit not in CREDITS:
             raise ValueError(f"credit must be one of {CREDITS}, got {self.credit!r}")
         if self.target not in TARGETS:
             raise ValueError(f"target must be one of {TARGETS}, got {self.target!r}")
+        if self.behaviour not in BEHAVIOURS:
+            raise ValueError(f"behaviour must be one of {BEHAVIOURS}, got {self.behaviour!r}")
+        if self.behaviour != "egreedy" and self.target == "expected":
+            raise ValueError("the expected target averages over the epsilon-greedy policy of Q; with behaviour "
+                             f"{self.behaviour!r} use target 'sarsa'")
+        for name in ("eps_start", "eps_end"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
+        if not self.eps_decay_fraction > 0.0:
+            raise ValueError(f"eps_decay_fraction must be > 0, got {self.eps_decay_fraction}")
 
     def learning_rate(self, episode: int) -> float:
         if self.lr_end is None:
@@ -161,12 +178,23 @@ def greedy_action(q: np.ndarray, ok: np.ndarray) -> int:
     return int(np.argmax(q)) if ok.all() else int(np.argmax(np.where(ok, q, -np.inf)))
 
 
-def choose_action(learner: Learner, feats: Features, eps: float, rng: np.random.Generator) -> int:
-    """Epsilon-greedy over the options the learner's config allows (all, or all but fires with a drop
-    in flight); Q is computed only for a greedy choice."""
+def choose_action(learner: Learner, feats: Features, eps: float, rng: np.random.Generator,
+                  inp: ObservationInput | None = None) -> int:
+    """The behaviour policy over the options the learner's config allows (all, or all but fires with a drop
+    in flight): with probability ``eps`` a uniform one, else :func:`behaviour_choice` (Q is computed only
+    for a greedy choice). ``inp``: the decision's input, needed by a heuristic behaviour."""
     ok = allowed_options(feats.f, learner.cfg.mask_serviced)
     if rng.random() < eps:
         return int(rng.integers(0, len(ok))) if ok.all() else int(rng.choice(np.flatnonzero(ok)))
+    return behaviour_choice(learner, feats, ok, inp)
+
+
+def behaviour_choice(learner: Learner, feats: Features, ok: np.ndarray, inp: ObservationInput | None) -> int:
+    """The behaviour's non-random choice (``TrainConfig.behaviour``): Q's greedy option, or myopic's."""
+    if learner.cfg.behaviour == "myopic":
+        if inp is None:
+            raise ValueError("behaviour 'myopic' needs the decision's ObservationInput")
+        return Myopic.choose(inp, ok)
     return greedy_action(learner.q_all(feats), ok)
 
 

@@ -30,7 +30,7 @@ from .discrete_event import EnvConfig, FirefightCore
 from .encoding import MapSpec
 from .parallel import ParallelError, add_cli_args, make_executor
 from .rollout import run_learning_episode, run_policy_episode
-from .sartsa import CREDITS, TARGETS, Learner, ReplayBuffer, TrainConfig
+from .sartsa import BEHAVIOURS, CREDITS, TARGETS, Learner, ReplayBuffer, TrainConfig
 
 __all__ = ["train", "resume", "train_seeds", "load_train_state", "main", "TRAIN_SEED_BASE", "TRAIN_STATE",
            "TB_SCALARS", "plot_learning_curve"]
@@ -324,6 +324,15 @@ def main(argv: list[str] | None = None) -> int:
                          "expectation (expected)")
     ap.add_argument("--explore-return", action="store_true",
                     help="the explore option's travel feature is the flight back to the sweep")
+    ap.add_argument("--behaviour", default=TrainConfig.behaviour, choices=BEHAVIOURS,
+                    help="the behaviour's non-random choice: Q's greedy option (egreedy, Alg. 1) or the myopic "
+                         "heuristic's (myopic: SARSA then evaluates myopic; needs --target sarsa)")
+    ap.add_argument("--eps-start", type=float, default=TrainConfig.eps_start,
+                    help="behaviour epsilon (share of uniformly random options) at the first episode")
+    ap.add_argument("--eps-end", type=float, default=TrainConfig.eps_end,
+                    help="behaviour epsilon at the end of its decay")
+    ap.add_argument("--eps-decay-fraction", type=float, default=TrainConfig.eps_decay_fraction,
+                    help="share of the episodes over which epsilon decays linearly from --eps-start to --eps-end")
     add_env_arguments(ap)
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     ap.add_argument("--set", action="append", default=[], metavar="TABLE.FIELD=VALUE",
@@ -363,7 +372,9 @@ def main(argv: list[str] | None = None) -> int:
                               eval_every=args.eval_every, lr=args.lr, lr_end=args.lr_end,
                               credit=args.credit, target_update_interval=args.target_update_interval,
                               train_gamma_per_s=args.train_gamma, mask_serviced=args.mask_serviced,
-                              target=args.target, explore_return=args.explore_return)
+                              target=args.target, explore_return=args.explore_return, behaviour=args.behaviour,
+                              eps_start=args.eps_start, eps_end=args.eps_end,
+                              eps_decay_fraction=args.eps_decay_fraction)
             if args.seeds:
                 seeds = [int(x) for x in args.seeds.split(",") if x.strip()]
                 with make_executor(args.workers, args.ray_address) as ex:

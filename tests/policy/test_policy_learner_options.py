@@ -2,7 +2,9 @@
 against an independent computation: the known fires' own flags, the torch target network, the
 sweep chunk's geometry."""
 
+import csv
 import dataclasses
+import json
 import math
 
 import numpy as np
@@ -11,11 +13,13 @@ import torch
 
 from contracts.scenario import load_scenario
 from mission.explore_legs import SweepPlan
-from policy.api import SartsaPolicy
+from policy.api import SartsaPolicy, load_policy
+from policy.baselines import Myopic
 from policy.discrete_event import FirefightCore
 from policy.encoding import TRAVEL_COLUMN
-from policy.rollout import run_learning_episode
+from policy.rollout import run_learning_episode, run_policy_episode
 from policy.sartsa import Learner, ReplayBuffer, TrainConfig, choose_action
+from policy.train import main as train_main
 
 
 def _learner(sc, core, **kw):
@@ -33,7 +37,7 @@ def _serviced_decisions(core, learner, seeds=range(4), eps=0.6):
             feats = learner.featurize(inp, core.team)
             if any(f.being_serviced for f in inp.fires):
                 out.append((inp, feats))
-            core.step(choose_action(learner, feats, eps, rng))
+            core.step(choose_action(learner, feats, eps, rng, inp))
     return out
 
 
@@ -143,3 +147,70 @@ def test_ground_station_resume_point_is_where_the_next_explore_leg_transits_to()
 def test_bad_target_name_is_refused():
     with pytest.raises(ValueError, match="target must be one of"):
         TrainConfig(target="q-learning")
+
+
+# ------------------------------------------------------------------ behaviour "myopic" (policy improvement over myopic)
+def test_myopic_behaviour_without_noise_flies_the_myopic_baselines_episode(paper):
+    """eps = 0: the learner's behaviour is exactly the evaluated baseline (same worlds, same metrics), and Q is
+    never asked (the non-random choice is the heuristic's, also at a time-limit cut)."""
+    sc, core = paper
+    learner = _learner(sc, core, behaviour="myopic")
+    for seed in (0, 1):
+        items = []
+        m = run_learning_episode(core, seed, learner, 0.0, np.random.default_rng(0), items.append)
+        ref, _ = run_policy_episode(core, seed, Myopic(), np.random.default_rng(0))
+        assert m == ref
+        assert len(items) == m.n_decisions  # one transition per decision (each scout's last one closed at the end)
+    assert learner._np is None
+
+
+def test_myopic_behaviour_under_the_mask_takes_the_oldest_own_fire_without_a_drop_in_flight(paper):
+    sc, core = paper
+    learner = _learner(sc, core, behaviour="myopic", mask_serviced=True)
+    cases = _serviced_decisions(core, learner, seeds=range(3))
+    rng = np.random.default_rng(5)
+    n_own_serviced = 0
+    for inp, feats in cases:
+        own = [(f.track_id, i) for i, f in enumerate(inp.fires, start=1) if f.found_by == inp.agent_index]
+        free = [(t, i) for t, i in own if not inp.fires[i - 1].being_serviced]  # from the fires, not the features
+        n_own_serviced += len(free) < len(own)
+        assert choose_action(learner, feats, 0.0, rng, inp) == (min(free)[1] if free else 0)
+    assert n_own_serviced > 5  # the mask changed myopic's choice in some of these decisions
+
+
+def test_myopic_behaviour_with_noise_explores_the_other_options(paper):
+    sc, core = paper
+    learner = _learner(sc, core, behaviour="myopic")
+    cases = [(inp, feats) for inp, feats in _serviced_decisions(core, learner, seeds=range(2)) if len(inp.fires) >= 3]
+    rng = np.random.default_rng(9)
+    inp, feats = cases[0]
+    picks = {choose_action(learner, feats, 0.5, rng, inp) for _ in range(400)}
+    assert picks == set(range(len(inp.fires) + 1))
+
+
+def test_bad_behaviour_settings_are_refused():
+    with pytest.raises(ValueError, match="behaviour must be one of"):
+        TrainConfig(behaviour="coop")
+    with pytest.raises(ValueError, match="expected target"):
+        TrainConfig(behaviour="myopic", target="expected")
+    with pytest.raises(ValueError, match="eps_start must be in"):
+        TrainConfig(eps_start=1.5)
+    with pytest.raises(ValueError, match="eps_decay_fraction"):
+        TrainConfig(eps_decay_fraction=0.0)
+
+
+def test_train_cli_records_the_behaviour_and_epsilon_schedule(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert train_main(["--scenario", "test", "--episodes", "3", "--seed", "1", "--out", str(out), "--quiet",
+                       "--no-tensorboard", "--eval-every", "0", "--behaviour", "myopic", "--eps-start", "0.2",
+                       "--eps-end", "0.05", "--eps-decay-fraction", "1.0", "--mask-serviced"]) == 0
+    tc = json.loads((out / "config.json").read_text())["train_config"]
+    assert (tc["behaviour"], tc["eps_start"], tc["eps_end"], tc["eps_decay_fraction"]) == ("myopic", 0.2, 0.05, 1.0)
+    with open(out / "metrics.csv") as fh:
+        eps = [float(r["epsilon"]) for r in csv.DictReader(fh)]
+    assert eps == pytest.approx([0.2, 0.2 - 0.15 / 3, 0.2 - 0.3 / 3], abs=1e-4)
+    pol = load_policy(str(out / "checkpoint.pt"), load_scenario("test"))  # an ordinary, greedy checkpoint
+    assert isinstance(pol, SartsaPolicy)
+    assert train_main(["--scenario", "test", "--episodes", "2", "--out", str(tmp_path / "bad"), "--quiet",
+                       "--behaviour", "myopic", "--target", "expected"]) == 2
+    assert "use target 'sarsa'" in capsys.readouterr().err
