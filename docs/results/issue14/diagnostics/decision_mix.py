@@ -1,11 +1,15 @@
 """Decision mix of the shipped learner, its predecessor, myopic and coop on `paper` (a diagnostic).
 
-    PYTHONPATH=. python docs/results/issue14/diagnostics/decision_mix.py
+    PYTHONPATH=. python docs/results/issue14/diagnostics/decision_mix.py [POLICY ...]
+
+(no argument: the four policies of decision_mix.md)
 
 10 worlds (seeds 20_000_000 + k, k < 10), greedy, per decision: explore or exploit; explore while a
 known fire has no drop in flight; and whether an exploit goes to the fire nearest the deciding scout,
 and to a fire that scout found itself (myopic's rule: its own oldest find, else explore).
 """
+
+import sys
 
 import numpy as np
 
@@ -45,16 +49,16 @@ def decision_mix(sc, spec: str) -> dict:
             "reward": float(np.mean(rewards))}
 
 
-def main() -> None:
+def main(specs=SPECS) -> None:
     sc = load_scenario("paper")
     print("| policy | decisions / episode | explore | explore while a known fire has no drop in flight "
           "| exploit goes to the nearest fire | exploit goes to its own find | mean reward |")
     print("|---|---:|---:|---:|---:|---:|---:|")
-    for spec in SPECS:
+    for spec in specs:
         r = decision_mix(sc, spec)
         print(f"| {spec} | {r['decisions_per_episode']:.0f} | {r['explore']:.2f} | {r['explore_with_free_fire']:.2f} "
               f"| {r['exploit_nearest']:.2f} | {r['exploit_own']:.2f} | {r['reward']:.2f} |")
 
 
 if __name__ == "__main__":
-    main()
+    main(sys.argv[1:] or SPECS)
