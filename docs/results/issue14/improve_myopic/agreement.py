@@ -47,7 +47,8 @@ def agreement(sc, spec: str) -> dict:
                 if a == 0:
                     kinds["explore instead of an own fire"] += 1
                 elif m == 0:
-                    kinds["an own fire instead of exploring" if own else "another scout's fire instead of exploring"] += 1
+                    kind = "an own fire instead of exploring" if own else "another scout's fire instead of exploring"
+                    kinds[kind] += 1
                 else:
                     kinds["a younger own fire" if own else "another scout's fire instead of an own fire"] += 1
             core.step(Myopic.choose(inp))
