@@ -1,6 +1,7 @@
 """``python -m mission.ground_station``: fly a whole wildfire mission and log it.
 
-    python -m mission.ground_station --sitl [--scenario NAME|FILE] [--policy sartsa|myopic|egreedy:EPS|FILE]
+    python -m mission.ground_station --sitl [--scenario NAME|FILE]
+        [--policy sartsa|myopic|myopic-masked|coop|gated|egreedy:EPS|FILE]
         [--speedup X|max] [--lockstep|--no-lockstep] [--seed N] [--log-dir DIR] [--zenoh-listen ENDPOINT]
         [--zenoh-connect ENDPOINT] [--zenoh-mode peer|client]
         [--max-sim-time S] [--forward udp:HOST:PORT] [--summary-json FILE] [--foxglove [HOST:]PORT]
@@ -98,7 +99,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--sitl", action="store_true", help="start `python -m sitl` for the scenario as a child")
     ap.add_argument("--mavlink", default=None, help="without --sitl: link URL (default udpin:127.0.0.1:14550)")
     ap.add_argument("--scenario", default="demo", help="shipped scenario name or TOML path")
-    ap.add_argument("--policy", default="sartsa", help="sartsa | myopic | coop | egreedy:EPS | checkpoint file")
+    ap.add_argument("--policy", default="sartsa",
+                    help="sartsa | myopic | myopic-masked | coop | gated | gated:CHECKPOINT[:DELTA] | egreedy:EPS | "
+                         "checkpoint file (docs/POLICY.md)")
     ap.add_argument("--speedup", type=speedup_arg, default=None,
                     help="SITL pacing, sim s per wall s ('max' or 0 = as fast as it goes; default the scenario's; "
                          f"without lockstep {DEFAULT_SITL_SPEEDUP:g} when that is 0)")

@@ -2,7 +2,10 @@
 
 ``spec`` is ``"sartsa"`` (the shipped checkpoint ``checkpoints/sartsa_<scenario name>.pt`` when
 there is one for this scenario, else the paper scenario's; the map size must match), a checkpoint path,
-``"myopic"``, ``"egreedy:EPS"`` or ``"coop"`` (our cooperative T_UB-aware heuristic). A missing
+``"myopic"``, ``"myopic-masked"`` (myopic that never picks a fire with a drop in flight), ``"egreedy:EPS"``,
+``"coop"`` (our cooperative T_UB-aware heuristic), or ``"gated"`` (masked myopic overruled by a learnt Q
+where it is confident: :mod:`policy.gated`; the shipped ``checkpoints/gated_<scenario name>.pt`` and its
+gate, or ``gated:CHECKPOINT[:DELTA]``). A missing
 or unreadable checkpoint raises :class:`PolicyError` naming the path, and so does a checkpoint of
 an experiment that was removed after git tag ``experiments-round3`` (encoders ``landscape-v1`` and
 ``coarse-relative-v3``, credit modes ``split`` and ``finder``): run those from that tag.
@@ -27,7 +30,8 @@ __all__ = ["PolicyError", "SartsaPolicy", "load_policy", "shipped_checkpoint", "
 
 CHECKPOINT_DIR = Path(__file__).with_name("checkpoints")
 DEFAULT_CHECKPOINT = CHECKPOINT_DIR / "sartsa_paper_v1.pt"
-POLICY_NAMES = ("sartsa", "myopic", "egreedy:EPS", "coop", "<checkpoint path>")
+POLICY_NAMES = ("sartsa", "myopic", "myopic-masked", "egreedy:EPS", "coop", "gated", "gated:CHECKPOINT[:DELTA]",
+                "<checkpoint path>")
 _FORMAT = "firefight-policy/sartsa-v1"
 _EXPERIMENTS_TAG = "experiments-round3"  # the git tag that still has the removed encoders and credit modes
 
@@ -146,12 +150,16 @@ def shipped_checkpoint(scenario) -> Path:
 
 def load_policy(spec: str, scenario):
     """Build the policy named by ``spec`` for ``scenario`` (see the module docstring)."""
-    from .baselines import CoopGreedy, EpsilonGreedy, Myopic
+    from .baselines import CoopGreedy, EpsilonGreedy, MaskedMyopic, Myopic
 
     team = TeamModel.from_scenario(scenario)
     s = spec.strip()
     if s == "myopic":
         return Myopic()
+    if s == "myopic-masked":
+        return MaskedMyopic()
+    if s == "gated" or s.startswith("gated:"):
+        return _gated(s, scenario)
     if s == "coop":
         return CoopGreedy(team)
     if s.startswith("egreedy:"):
@@ -165,6 +173,10 @@ def load_policy(spec: str, scenario):
         path = Path(s)
     else:
         raise PolicyError(f"unknown policy {spec!r}; choose from {', '.join(POLICY_NAMES)}")
+    return _sartsa(path, scenario, team, "sartsa" if s == "sartsa" else Path(s).stem)
+
+
+def _sartsa(path: Path, scenario, team: TeamModel, name: str) -> SartsaPolicy:
     net, meta = load_checkpoint(path)
     cells = scenario.map.width_cells * scenario.map.height_cells
     if net.n_cells != cells:
@@ -172,6 +184,39 @@ def load_policy(spec: str, scenario):
         raise PolicyError(f"checkpoint {path} was trained on a {net.n_cells}-cell map; scenario "
                           f"{scenario.name!r} has {cells} cells (shipped checkpoints: {shipped}; train one with "
                           f"python -m policy.train --scenario {scenario.name} --out DIR)")
-    return SartsaPolicy(net, team, meta, name="sartsa" if s == "sartsa" else Path(s).stem)
+    return SartsaPolicy(net, team, meta, name=name)
+
+
+def _gated(spec: str, scenario):
+    """``gated`` (the scenario's shipped gated net and gate), ``gated:CHECKPOINT`` (its recorded gate) or
+    ``gated:CHECKPOINT:DELTA`` (DELTA reward points)."""
+    from .gated import GatedPolicy
+
+    parts = spec.split(":")
+    if len(parts) > 3 or (len(parts) > 1 and not parts[1]):
+        raise PolicyError(f"bad policy spec {spec!r}: use gated, gated:CHECKPOINT or gated:CHECKPOINT:DELTA")
+    if len(parts) == 1:
+        path = CHECKPOINT_DIR / f"gated_{scenario.name}.pt"
+        if not path.is_file():
+            have = ", ".join(sorted(p.stem.removeprefix("gated_") for p in CHECKPOINT_DIR.glob("gated_*.pt")))
+            raise PolicyError(f"no gated policy is shipped for scenario {scenario.name!r} (shipped for: {have}); "
+                              "use gated:CHECKPOINT:DELTA with a net trained by python -m policy.train "
+                              "--behaviour myopic")
+    else:
+        path = Path(parts[1])
+    net = _sartsa(path, scenario, TeamModel.from_scenario(scenario), path.stem)
+    if len(parts) == 3:
+        try:
+            delta = float(parts[2])
+        except ValueError:
+            raise PolicyError(f"bad policy spec {spec!r}: the gate {parts[2]!r} is not a number") from None
+    else:
+        delta = net.meta.get("gate", {}).get("delta_points")
+        if delta is None:
+            raise PolicyError(f"checkpoint {path} records no gate; give one: gated:{path}:DELTA")
+    try:
+        return GatedPolicy(net, float(delta), name="gated" if len(parts) == 1 else spec)
+    except ValueError as exc:
+        raise PolicyError(f"bad policy spec {spec!r}: {exc}") from None
 
 

@@ -6,6 +6,9 @@ All take the same plain-data :class:`~policy.encoding.ObservationInput` as the l
   explore; with no known fire, explore (eps = 1: "only explore when there is nothing to exploit").
 * ``Myopic``: exploit the fires this scout found itself (oldest first) until they are out, then
   explore; no cooperation.
+* ``MaskedMyopic`` ("myopic-masked", ours): the same, but never a fire with a drop in flight (it waits
+  for that drop's outcome by exploring). On `paper` it beats myopic and coop
+  (docs/results/issue14/improve_myopic/RESULTS.md); it is the base of the ``gated`` policy.
 * ``CoopGreedy`` (ours, "coop"): cooperative and T_UB-aware. Among known fires nobody is servicing
   and within ``radius_m`` of the scout, take the one with the largest value rate
   ``I / (travel + observe + T_UB)`` (same duration model as the environment); otherwise explore.
@@ -21,7 +24,7 @@ import numpy as np
 from .durations import TeamModel, exploit_duration_estimate, exploit_duration_estimates
 from .encoding import ObservationInput, fire_arrays
 
-__all__ = ["EpsilonGreedy", "Myopic", "CoopGreedy"]
+__all__ = ["EpsilonGreedy", "Myopic", "MaskedMyopic", "CoopGreedy"]
 
 
 class EpsilonGreedy:
@@ -51,6 +54,14 @@ class Myopic:
         mine = [(f.track_id, i) for i, f in enumerate(inp.fires, start=1)
                 if f.found_by == inp.agent_index and (ok is None or ok[i])]
         return min(mine)[1] if mine else 0
+
+
+class MaskedMyopic:
+    name = "myopic-masked"
+
+    def act(self, inp: ObservationInput, rng: np.random.Generator) -> int:
+        free = np.fromiter((not f.being_serviced for f in inp.fires), dtype=bool, count=len(inp.fires))
+        return Myopic.choose(inp, np.concatenate([[True], free]))
 
 
 class CoopGreedy:
