@@ -196,7 +196,8 @@ def bar_plot(res: dict, path: Path) -> None:
     for ax, (key, label, better) in zip(axes, METRICS):
         mu = [res["policies"][n]["mean"][key] for n in names]
         sd = [res["policies"][n]["std"][key] for n in names]
-        colors = ["C3" if n == "sartsa" else ("C1" if n in ("myopic", "coop") else "C0") for n in names]
+        baselines = ("myopic", "myopic-masked", "coop")
+        colors = ["C3" if n == "sartsa" else ("C1" if n in baselines else "C0") for n in names]
         ax.bar(range(len(names)), mu, yerr=sd, color=colors, capsize=3)
         ax.set_xticks(range(len(names)), names, rotation=45, ha="right", fontsize=8)
         ax.set_title(f"{label} ({better} is better)", fontsize=9)

@@ -1,4 +1,5 @@
-"""Gated improvement over myopic (issue 14, a pre-registered experiment; not a product policy).
+"""Gated improvement over myopic: the runs of issue 14's pre-registered experiment (the rule is now the
+product's ``gated`` policy, ``policy.gated``; this script evaluates nets by their arm names).
 
     PYTHONPATH=. python docs/results/issue14/improve_myopic/gated.py --trials 30 --seed 2 \
         --policies gated:PT:1,gated:PO:2,myopic-masked,myopic --report DIR --json FILE
@@ -19,51 +20,23 @@ import shlex
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from contracts.scenario import load_scenario
 from policy import evaluate as ev
 from policy.api import load_policy
-from policy.baselines import Myopic
 from policy.discrete_event import FirefightCore
-from policy.encoding import allowed_options
+from policy.gated import GatedPolicy
 
-ARMS = {"PT": "logs/issue14/pi_team/checkpoint.pt", "PO": "logs/issue14/pi_own/checkpoint.pt"}
-
-
-class GatedMyopic:
-    def __init__(self, net_policy, delta_points: float, name: str):
-        self.net, self.delta_q, self.name = net_policy, delta_points / 100.0, name
-        self.n_changes = self.n_decisions = 0
-
-    def act(self, inp, rng: np.random.Generator) -> int:
-        q = self.net.q_values(inp)
-        ok = allowed_options(self.net._last_features.f, self.net.mask_serviced)
-        m = Myopic.choose(inp, ok)
-        a = int(np.argmax(np.where(ok, q, -np.inf)))
-        self.n_decisions += 1
-        if q[a] - q[m] > self.delta_q:
-            self.n_changes += 1
-            return a
-        return m
-
-
-class MaskedMyopic:
-    """Myopic among the options a masked net allows (no fire with a drop in flight)."""
-
-    name = "myopic-masked"
-
-    def act(self, inp, rng: np.random.Generator) -> int:
-        free = np.array([True] + [not f.being_serviced for f in inp.fires])
-        return Myopic.choose(inp, free)
+ARMS = {"PT": "logs/issue14/pi_team/checkpoint.pt", "PO": "logs/issue14/pi_own/checkpoint.pt",
+        "PO6000": "logs/issue14/pi_own_6000/checkpoint.pt"}
 
 
 def custom_policy(spec: str, sc):
-    if spec == "myopic-masked":
-        return MaskedMyopic()
+    """``gated:<ARM>:<DELTA>`` with an arm's name for its checkpoint (the product's ``policy.gated``
+    rule; when this experiment ran it was a copy here, and tests/policy/test_policy_gated.py checks that
+    the product reproduces the recorded test). ``myopic-masked`` and the rest: ``policy.evaluate``'s own."""
     if spec.startswith("gated:"):
         _, arm, delta = spec.split(":")
-        return GatedMyopic(load_policy(ARMS.get(arm, arm), sc), float(delta), spec)
+        return GatedPolicy(load_policy(ARMS.get(arm, arm), sc), float(delta), spec)
     return None
 
 
@@ -87,8 +60,7 @@ def main(argv=None) -> int:
             ev._POLICY_CACHE[ev._policy_key(sc, s, None)] = (pol, FirefightCore(sc, None))
     res = ev.evaluate(sc, specs, args.trials, args.seed, quiet=True)
     for s, pol in custom.items():
-        if isinstance(pol, GatedMyopic):
-            res["policies"][s]["changed_decisions"] = pol.n_changes / max(pol.n_decisions, 1)
+        res["policies"][s]["changed_decisions"] = pol.changed / max(pol.decisions, 1)
     ref = args.reference or specs[0]
     ev.add_stats(res, ref)
     cmd = "PYTHONPATH=. python docs/results/issue14/improve_myopic/gated.py " + shlex.join(argv or sys.argv[1:])
