@@ -181,7 +181,7 @@ def verdict(res: dict, reference: str, opponents: list[str], alpha: float = 1e-3
 
 def add_stats(res: dict, reference: str) -> None:
     groups = res["policies"]
-    res["stats"] = {key: compare_groups({s: g["per_trial"][key] for s, g in groups.items()}, reference)
+    res["stats"] = {key: compare_groups({s: g["per_trial"][key] for s, g in groups.items()}, reference, paired=True)
                     for key, _, _ in METRICS}
 
 
@@ -251,6 +251,14 @@ def _stats_section(res: dict, reference: str) -> list[str]:
             mw = st["mannwhitney_holm"].get(n, {})
             L.append(f"| {n} | {v['diff']:+.2f} | {_fmt_p(v['p'])} | {_fmt_p(mw.get('p_holm'))} |")
         L.append("")
+        if st.get("paired"):
+            L += ["Paired over the same worlds (the claim check below keeps the unpaired tests):", "",
+                  f"| {reference} - | paired mean difference (SE) | paired t p | Wilcoxon signed-rank p (Holm) |",
+                  "|---|---|---|---|"]
+            for n, v in st["paired"].items():
+                L.append(f"| {n} | {v['diff']:+.2f} ({v['se']:.2f}) | {_fmt_p(v['p_t'])} "
+                         f"| {_fmt_p(v['p_wilcoxon_holm'])} |")
+            L.append("")
     beg = best_egreedy(res)
     opps = [o for o in (beg, "myopic", "coop") if o and o in res["policies"] and o != reference]
     rows = verdict(res, reference, opps)

@@ -6,6 +6,12 @@ Tukey HSD (``scipy.stats.tukey_hsd`` over all groups) and, as the non-parametric
 Kruskal-Wallis, pairwise two-sided Mann-Whitney U tests with Holm's step-down correction over
 the comparisons made (the paper does not name its post-hoc; Holm-corrected Mann-Whitney is the
 usual choice and needs no normality).
+
+``paired=True`` (``policy.evaluate``: every policy runs on the same worlds) adds, for the reference
+against each other group, the paired difference of the per-world values: its mean and SE, the
+paired t-test and the Wilcoxon signed-rank test (Holm-corrected over the comparisons). These
+remove the worlds' own spread from the comparison; the claim check keeps the paper's unpaired
+tests.
 """
 
 from __future__ import annotations
@@ -37,8 +43,10 @@ def _safe(fn, *args):
         return float("nan"), float("nan")
 
 
-def compare_groups(groups: dict[str, list[float]], reference: str) -> dict:
-    """All tests for one metric; ``reference`` is the group compared against each other one."""
+def compare_groups(groups: dict[str, list[float]], reference: str, paired: bool = False) -> dict:
+    """All tests for one metric; ``reference`` is the group compared against each other one.
+
+    ``paired``: the groups' k-th values come from the same world (equal lengths): add ``"paired"``."""
     names = list(groups)
     data = [np.asarray(groups[n], dtype=float) for n in names]
     out = {"shapiro": {}, "levene": None, "anova": None, "kruskal": None, "tukey": {}, "mannwhitney_holm": {}}
@@ -66,4 +74,22 @@ def compare_groups(groups: dict[str, list[float]], reference: str) -> dict:
     adj = holm([1.0 if np.isnan(p) else p for p in raw])
     for n, p, pa in zip(others, raw, adj):
         out["mannwhitney_holm"][n] = {"p_raw": p, "p_holm": pa}
+    if paired:
+        out["paired"] = _paired(data[ref], {n: data[names.index(n)] for n in others})
+    return out
+
+
+def _paired(ref: np.ndarray, others: dict[str, np.ndarray]) -> dict:
+    out, raw = {}, []
+    for n, d in others.items():
+        if len(d) != len(ref):
+            raise ValueError(f"paired comparison needs equal group sizes ({len(ref)} vs {len(d)} for {n})")
+        x = ref - d
+        se = float(x.std(ddof=1) / np.sqrt(len(x))) if len(x) > 1 else float("nan")
+        _, p_t = _safe(stats.ttest_rel, ref, d) if np.ptp(x) > 0 else (float("nan"), float("nan"))
+        _, p_w = _safe(stats.wilcoxon, x) if np.any(x != 0) else (float("nan"), float("nan"))
+        out[n] = {"diff": float(x.mean()), "se": se, "p_t": p_t, "p_wilcoxon_raw": p_w}
+        raw.append(p_w)
+    for n, pa in zip(out, holm([1.0 if np.isnan(p) else p for p in raw])):
+        out[n]["p_wilcoxon_holm"] = pa if not np.isnan(out[n]["p_wilcoxon_raw"]) else float("nan")
     return out

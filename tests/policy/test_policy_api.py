@@ -81,6 +81,28 @@ def test_compare_groups_finds_a_real_shift_and_not_a_null_one():
     assert st["mannwhitney_holm"]["b"]["p_holm"] < 1e-3
 
 
+def test_paired_comparison_sees_a_shift_that_the_worlds_spread_hides_from_the_unpaired_tests():
+    """Worlds differ by a lot (sd 10), the policies by a constant 0.5 with a little noise: only the paired
+    tests can see it. The paired t p-value is checked against t = mean / SE from numpy and the t law."""
+    rng = np.random.default_rng(1)
+    world = rng.normal(50, 10, 40)
+    a, b = world + 0.5 + rng.normal(0, 0.3, 40), world + rng.normal(0, 0.3, 40)
+    null = world + rng.normal(0, 0.3, 40)
+    st = compare_groups({"a": list(a), "b": list(b), "n": list(null)}, "a", paired=True)
+    assert st["mannwhitney_holm"]["b"]["p_holm"] > 0.5 and st["tukey"]["b"]["p"] > 0.5  # unpaired: blind
+    pb = st["paired"]["b"]
+    x = a - b
+    t = x.mean() / (x.std(ddof=1) / np.sqrt(len(x)))
+    assert pb["diff"] == pytest.approx(x.mean()) and pb["se"] == pytest.approx(x.std(ddof=1) / np.sqrt(40))
+    assert pb["p_t"] == pytest.approx(2 * stats.t.sf(abs(t), df=39))
+    assert pb["p_t"] < 1e-6 and pb["p_wilcoxon_holm"] < 1e-6
+    null_only = compare_groups({"b": list(b), "n": list(null)}, "b", paired=True)["paired"]["n"]
+    assert null_only["p_t"] > 0.01 and null_only["p_wilcoxon_holm"] > 0.01
+    assert "paired" not in compare_groups({"a": list(a), "b": list(b)}, "a")
+    with pytest.raises(ValueError, match="equal group sizes"):
+        compare_groups({"a": list(a), "b": list(b[:30])}, "a", paired=True)
+
+
 def test_evaluation_report_and_json_on_a_small_run(tmp_path):
     sc = load_scenario("test")
     res = evaluate(sc, ["coop", "myopic", "egreedy:0.5"], 4, seed=2, quiet=True)
@@ -88,6 +110,8 @@ def test_evaluation_report_and_json_on_a_small_run(tmp_path):
     path = write_report(res, tmp_path, "coop", "cmd")
     text = path.read_text()
     assert "Tukey" in text and "Kruskal" in text and "Verdict" in text and (tmp_path / "evaluation_bars.png").is_file()
+    assert "Wilcoxon signed-rank" in text
+    assert set(res["stats"]["discounted_reward"]["paired"]) == {"myopic", "egreedy:0.5"}
     g = res["policies"]["myopic"]
     assert len(g["per_trial"]["discounted_reward"]) == 4
     assert g["mean"]["discounted_reward"] == pytest.approx(np.mean(g["per_trial"]["discounted_reward"]))
