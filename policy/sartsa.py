@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from .arena import Arena
 from .baselines import Myopic
 from .durations import TeamModel
 from .encoding import (
@@ -51,7 +52,7 @@ from .relative import (
 )
 
 __all__ = ["TrainConfig", "Features", "BEHAVIOURS", "behaviour_choice",
-            "featurize", "featurize_reference", "featurize_for", "make_net", "ReplayBuffer",
+            "featurize", "featurize_reference", "featurize_for", "make_net", "ReplayBuffer", "ReplayBatch",
            "Learner", "REWARD_SCALE", "CREDITS", "TARGETS", "choose_action", "greedy_action"]
 
 REWARD_SCALE = 0.01
@@ -213,13 +214,28 @@ def make_net(map_spec: MapSpec | int, cfg: TrainConfig) -> FactoredQNet:
 
 
 class ReplayBuffer:
-    """Ring buffer of ``(features_i, a_i, B_i, dt_i, features_j, a_j, done)``."""
+    """Ring buffer of ``(features_i, a_i, B_i, dt_i, features_j, a_j, done)``.
+
+    ``data`` (the items, in slot order; change it only through :meth:`add`), ``pos`` and ``rng`` are the
+    buffer's state (pickled into ``train_state.pt``). :meth:`sample_batch` reads from a contiguous copy of what
+    the update needs (:class:`_Arena`), built from ``data`` on first use and kept up to date by :meth:`add`; it
+    is never pickled, so the saved state is the same as before the copy existed (``policy.arena``).
+    """
 
     def __init__(self, capacity: int, seed: int):
         self.capacity = capacity
         self.data: list = []
         self.pos = 0
         self.rng = np.random.default_rng([seed, 31])
+        self._arena: Arena | None = None
+        self._fresh: list[int] = []  # slots written since the arena was last brought up to date
+
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k not in ("_arena", "_fresh")}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._arena, self._fresh = None, []
 
     def __len__(self) -> int:
         return len(self.data)
@@ -229,14 +245,76 @@ class ReplayBuffer:
             self.data.append(item)
         else:
             self.data[self.pos] = item
+        self._fresh.append(self.pos)
         self.pos = (self.pos + 1) % self.capacity
 
+    def sample_slots(self, n: int) -> np.ndarray:
+        """``n`` slots drawn uniformly with replacement (the random stream of :meth:`sample`)."""
+        return self.rng.integers(0, len(self.data), n)
+
     def sample(self, n: int) -> list:
-        return [self.data[k] for k in self.rng.integers(0, len(self.data), n)]
+        return [self.data[k] for k in self.sample_slots(n)]
+
+    def sample_batch(self, n: int) -> ReplayBatch:
+        """The stacked arrays of :meth:`sample`'s items (the same draw), gathered from the contiguous copy."""
+        return self.batch(self.sample_slots(n))
+
+    def batch(self, slots: np.ndarray) -> ReplayBatch:
+        """The :class:`ReplayBatch` of the items in ``slots``; the same arrays as ``ReplayBatch.from_items``."""
+        if self._arena is None:
+            self._arena = Arena(self.capacity)
+            self._fresh = list(range(len(self.data)))
+        if self._fresh:
+            fresh = list(dict.fromkeys(self._fresh))  # a slot written twice: its last item is in data
+            self._arena.write(fresh, [self.data[k] for k in fresh])
+            self._fresh = []
+        (i_idx, i_offs, i_val, i_g, i_cells, i_f, j_idx, j_offs, j_val, j_g, j_cells, j_f, c_offs, b, dt, done,
+         a_j) = self._arena.gather(slots)
+        return ReplayBatch(x_i=(i_idx, i_offs[:-1], i_val, i_g, i_cells, i_f), b_i=b.astype(np.float32),
+                           dt=dt.tolist(), done=done, next_all=(j_idx, j_offs, j_val, j_g, j_cells, j_f, c_offs),
+                           a_j=a_j)
+
+
+@dataclass(frozen=True)
+class ReplayBatch:
+    """A replay batch, stacked: ``x_i`` the 6 arrays of ``FactoredQNet.forward`` for ``(features_i, a_i)``,
+    ``b_i`` (float32), ``dt`` (the items' own values), ``done``, ``next_all`` the next observations with all
+    their candidates (the 7 arrays of ``NumpyQ.expected_q_batch``), ``a_j``."""
+
+    x_i: tuple
+    b_i: np.ndarray
+    dt: list
+    done: np.ndarray
+    next_all: tuple
+    a_j: np.ndarray
+
+    @classmethod
+    def from_items(cls, items: list) -> ReplayBatch:
+        n = len(items)
+        return cls(x_i=_batch_np([(b[0], b[1]) for b in items]),
+                   # the float32 roundings of the same numbers as torch.tensor(list, dtype=torch.float32)
+                   b_i=np.fromiter((b[2] for b in items), dtype=np.float32, count=n), dt=[b[3] for b in items],
+                   done=np.fromiter((b[6] for b in items), dtype=bool, count=n),
+                   next_all=_stack_all([b[4] for b in items]),
+                   a_j=np.fromiter((b[5] for b in items), dtype=np.int64, count=n))
+
+    def __len__(self) -> int:
+        return len(self.dt)
+
+    def next_chosen(self) -> tuple:
+        """The 6 ``FactoredQNet.forward`` arrays of ``(features_j, a_j)`` (as ``_batch``)."""
+        idx, offs, val, g, cells, f, c_offs = self.next_all
+        rows = c_offs[:-1] + self.a_j
+        return idx, offs[:-1], val, g, cells[rows], f[rows]
 
 
 def _batch(pairs: list[tuple[Features, int]]):
-    """Stack (features, action) pairs into the tensors of ``FactoredQNet.forward``.
+    """Stack (features, action) pairs into the tensors of ``FactoredQNet.forward``."""
+    return tuple(torch.from_numpy(x) for x in _batch_np(pairs))
+
+
+def _batch_np(pairs: list[tuple[Features, int]]):
+    """The arrays of :func:`_batch`.
 
     (One ``np.concatenate`` + reshape per part: same arrays as ``np.stack``, less per-item overhead.)
     """
@@ -245,13 +323,13 @@ def _batch(pairs: list[tuple[Features, int]]):
     idx = [p.obs_index for p in feats]
     offs = _offsets(idx)[:-1]
     return (
-        torch.from_numpy(np.concatenate(idx)),
-        torch.from_numpy(offs),
-        torch.from_numpy(np.concatenate([p.obs_value for p in feats])),
-        torch.from_numpy(np.concatenate([p.g for p in feats]).reshape(n, -1)),
+        np.concatenate(idx),
+        offs,
+        np.concatenate([p.obs_value for p in feats]),
+        np.concatenate([p.g for p in feats]).reshape(n, -1),
         # (B, slots) action rows
-        torch.from_numpy(np.concatenate([p.cells[a] for p, a in pairs]).astype(np.int64, copy=False).reshape(n, -1)),
-        torch.from_numpy(np.concatenate([p.f[a] for p, a in pairs]).reshape(n, -1)),
+        np.concatenate([p.cells[a] for p, a in pairs]).astype(np.int64, copy=False).reshape(n, -1),
+        np.concatenate([p.f[a] for p, a in pairs]).reshape(n, -1),
     )
 
 
@@ -316,22 +394,25 @@ class Learner:
 
     def expected_targets(self, feats: list[Features], done: np.ndarray) -> np.ndarray:
         """:meth:`expected_target_q` of every ``feats[k]`` (0.0 where ``done[k]``), float64, in one compiled call."""
-        return self._target_np().expected_q_batch(*_stack_all(feats), done, self.eps,
+        return self._expected_targets_stacked(_stack_all(feats), done)
+
+    def _expected_targets_stacked(self, stacked: tuple, done: np.ndarray) -> np.ndarray:
+        return self._target_np().expected_q_batch(*stacked, done, self.eps,
                                                   SERVICED_COLUMN if self.cfg.mask_serviced else -1)
 
-    def loss_on(self, batch: list) -> torch.Tensor:
-        n = len(batch)
-        x_i = _batch([(b[0], b[1]) for b in batch])
-        # the float32 roundings of the same numbers as torch.tensor(list, dtype=torch.float32), with less overhead
-        b_i = torch.from_numpy(np.fromiter((b[2] for b in batch), dtype=np.float32, count=n))
-        disc = torch.from_numpy(np.fromiter((0.0 if b[6] else self.gamma ** b[3] for b in batch), dtype=np.float32,
-                                            count=n))
+    def loss_on(self, batch: list | ReplayBatch) -> torch.Tensor:
+        """The Eq. 9 loss of a batch: replay items, or their :class:`ReplayBatch` (``ReplayBuffer.sample_batch``)."""
+        rb = batch if isinstance(batch, ReplayBatch) else ReplayBatch.from_items(batch)
+        n = len(rb)
+        x_i = [torch.from_numpy(x) for x in rb.x_i]
+        b_i = torch.from_numpy(rb.b_i)
+        disc = torch.from_numpy(np.fromiter((0.0 if d else self.gamma ** t for d, t in zip(rb.done.tolist(), rb.dt)),
+                                            dtype=np.float32, count=n))
         with torch.no_grad():
             if self.cfg.target == "expected":
-                done = np.fromiter((b[6] for b in batch), dtype=bool, count=n)
-                q_j = torch.from_numpy(self.expected_targets([b[4] for b in batch], done).astype(np.float32))
+                q_j = torch.from_numpy(self._expected_targets_stacked(rb.next_all, rb.done).astype(np.float32))
             else:
-                q_j = self.target(*_batch([(b[4], b[5]) for b in batch]))
+                q_j = self.target(*(torch.from_numpy(x) for x in rb.next_chosen()))
             y = b_i + disc * q_j
         return torch.mean((self.net(*x_i) - y) ** 2)
 
@@ -340,7 +421,7 @@ class Learner:
             for group in opt.param_groups:
                 group["lr"] = lr
 
-    def update(self, batch: list) -> float:
+    def update(self, batch: list | ReplayBatch) -> float:
         loss = self.loss_on(batch)
         self.opt_sparse.zero_grad()
         self.opt_dense.zero_grad()

@@ -96,7 +96,9 @@ def train(scenario, cfg: TrainConfig, out: Path, env_cfg: EnvConfig | None = Non
                                          replay.add)
                 losses = []
                 if len(replay) >= cfg.warmup_transitions:
-                    losses = [learner.update(replay.sample(cfg.batch_size)) for _ in range(cfg.updates_per_episode)]
+                    # sample_batch: the items of replay.sample, stacked from the buffer's contiguous copy
+                    losses = [learner.update(replay.sample_batch(cfg.batch_size))
+                              for _ in range(cfg.updates_per_episode)]
                 greedy = ""
                 if cfg.eval_every and (ep + 1) % cfg.eval_every == 0:
                     greedy = f"{greedy_score(core, learner):.3f}"
