@@ -132,6 +132,10 @@ class SartsaPolicy:
             raise PolicyError(f"policy's {self.net.encoder} input has {self.net.n_obs} entries; this map needs more")
         return self._q.q_all(f.obs_index, f.obs_value, f.g, f.cells, f.f)
 
+    def last_allowed(self) -> np.ndarray:
+        """Which options of the last :meth:`q_values` input this policy may choose (its mask, if trained with one)."""
+        return allowed_options(self._last_features.f, self.mask_serviced)
+
     def act(self, inp: ObservationInput, rng: np.random.Generator) -> int:
         q = self.q_values(inp)
         self.last_q_values = q  # the ground station publishes these with each decision

@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from .baselines import Myopic
-from .encoding import ObservationInput, allowed_options
+from .encoding import ObservationInput
 
 __all__ = ["GatedPolicy"]
 
@@ -37,7 +37,7 @@ class GatedPolicy:
     def act(self, inp: ObservationInput, rng: np.random.Generator) -> int:
         q = self.net.q_values(inp)
         self.last_q_values = q  # published with each decision, as for the sartsa policy
-        ok = allowed_options(self.net._last_features.f, self.net.mask_serviced)
+        ok = self.net.last_allowed()
         base = Myopic.choose(inp, ok)
         best = int(np.argmax(np.where(ok, q, -np.inf)))
         self.decisions += 1

@@ -52,7 +52,7 @@ from .relative import (
 )
 
 __all__ = ["TrainConfig", "Features", "BEHAVIOURS", "behaviour_choice",
-            "featurize", "featurize_reference", "featurize_for", "make_net", "ReplayBuffer", "ReplayBatch",
+           "featurize", "featurize_reference", "featurize_for", "make_net", "ReplayBuffer", "ReplayBatch",
            "Learner", "REWARD_SCALE", "CREDITS", "TARGETS", "choose_action", "greedy_action"]
 
 REWARD_SCALE = 0.01

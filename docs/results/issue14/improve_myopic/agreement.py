@@ -17,7 +17,6 @@ from contracts.scenario import load_scenario
 from policy.api import load_policy
 from policy.baselines import Myopic
 from policy.discrete_event import FirefightCore
-from policy.encoding import allowed_options
 
 N_WORLDS = 10
 
@@ -36,7 +35,7 @@ def agreement(sc, spec: str) -> dict:
         while not core.done:
             inp = core.observation_input()
             a = pol.act(inp, rng)
-            m = Myopic.choose(inp, allowed_options(pol._last_features.f, pol.mask_serviced))
+            m = Myopic.choose(inp, pol.last_allowed())
             n += 1
             if a == m:
                 agree += 1
