@@ -76,8 +76,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--log-dir", default=None, help="keep the runs' logs here (default: a temporary directory)")
     ap.add_argument("--during-service", choices=DURING_SERVICE, default=None,
                     help="the ground station's --during-service (default its own)")
+    ap.add_argument("--policy", default=None, help="the ground station's --policy (default its own, sartsa)")
     args = ap.parse_args(argv)
     extra: tuple[str, ...] = ()
+    if args.policy:
+        extra += ("--policy", args.policy)
     if args.zenoh_listen:
         extra += ("--zenoh-listen", args.zenoh_listen)
     if args.during_service:
