@@ -13,17 +13,25 @@ an experiment that was removed after git tag ``experiments-round3`` (encoders ``
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from .durations import TeamModel
-from .encoding import SERVICED_COLUMN, KnownFire, MapSpec, ObservationInput, TankerInfo, allowed_options
+from .encoding import (
+    _TIME_SCALE_S,
+    SERVICED_COLUMN,
+    TRAVEL_COLUMN,
+    KnownFire,
+    MapSpec,
+    ObservationInput,
+    TankerInfo,
+    allowed_options,
+)
 from .qnet import FactoredQNet, NumpyQ
-from .relative import ENCODER
-from .sartsa import CREDITS, featurize_for, greedy_action
+from .relative import ENCODER, CoarseGrid, FastEncoderV2
+from .sartsa import CREDITS, Features, featurize_for, greedy_action
 
 __all__ = ["PolicyError", "SartsaPolicy", "load_policy", "shipped_checkpoint", "save_checkpoint", "load_checkpoint",
            "DEFAULT_CHECKPOINT", "CHECKPOINT_DIR", "POLICY_NAMES"]
@@ -98,8 +106,21 @@ class SartsaPolicy:
         self._q = NumpyQ(net)
         self.n_cells = net.n_cells
         self.last_q_values: np.ndarray | None = None
-        self._last_features = None
+        self._last_parts: tuple | None = None  # the last input's (obs_index, obs_value, g, cells, f)
+        self._last_record: Features | None = None  # the same as a Features, built when asked for
+        # the encoder q_values uses, the map it was checked for (by identity: the mission and the
+        # environment pass one MapSpec object), and whether that map needs the n_obs guard
+        self._enc: FastEncoderV2 | None = None
+        self._enc_map: MapSpec | None = None
+        self._check_n_obs = False
         self._warm_up()
+
+    @property
+    def _last_features(self) -> Features | None:
+        """The last :meth:`q_values` input's network input (a :class:`policy.sartsa.Features`)."""
+        if self._last_record is None and self._last_parts is not None:
+            self._last_record = Features(*self._last_parts)
+        return self._last_record
 
     def _warm_up(self) -> None:
         """One decision on a made-up input, so that numba loads (or compiles) the encoder and Q kernels now,
@@ -119,31 +140,52 @@ class SartsaPolicy:
     def _features(self, inp: ObservationInput):
         return featurize_for(self.net, inp, self.team, self.explore_return)
 
-    def q_values(self, inp: ObservationInput) -> np.ndarray:
-        if inp.map.n_cells != self.n_cells:
-            raise PolicyError(f"policy was trained on {self.n_cells} cells, the map has {inp.map.n_cells}")
-        if not self.planner_features and any(tk.heading_rad is not None for tk in inp.tankers):
-            inp = dataclasses.replace(inp, tankers=tuple(dataclasses.replace(tk, heading_rad=None)
-                                                         for tk in inp.tankers))
-        f = self._last_features = self._features(inp)
+    def _bind(self, m: MapSpec) -> FastEncoderV2:
+        """Check map ``m`` and get the net's encoder for it (``featurize_for``'s rule); remember both."""
+        if m.n_cells != self.n_cells:
+            raise PolicyError(f"policy was trained on {self.n_cells} cells, the map has {m.n_cells}")
+        net = self.net
+        enc = getattr(net, "_fast_encoder", None)
+        if enc is None or enc.team is not self.team or (enc.grid.map is not m and enc.grid.map != m):
+            enc = FastEncoderV2(CoarseGrid(m, net.pool_cells), self.team)
+            object.__setattr__(net, "_fast_encoder", enc)  # a plain attribute, not a sub-module or buffer
         # every index is < the encoder's n_obs (policy.relative): look only when the net has fewer inputs
-        if (self.net._fast_encoder.n_obs > self.net.n_obs and len(f.obs_index)
-                and int(f.obs_index.max()) >= self.net.n_obs):  # same cell count, other map shape
+        self._enc, self._enc_map, self._check_n_obs = enc, m, enc.n_obs > net.n_obs
+        return enc
+
+    def q_values(self, inp: ObservationInput) -> np.ndarray:
+        # The same numbers as ``featurize_for`` + ``NumpyQ.q_all`` with the checks below done once per map
+        # (``_bind``), the Features record built only when asked for (``_last_features``), and a net trained
+        # without the planner's pose reading the tankers as if their headings were None (the encoder's
+        # ``pose=False``) instead of copying them (``dataclasses.replace``): ~3 us less per decision
+        # (benchmarks/policy_ab5.py), every action and Q value bit the same.
+        enc = self._enc
+        if inp.map is not self._enc_map or enc.team is not self.team or self.net._fast_encoder is not enc:
+            enc = self._bind(inp.map)
+        parts = enc(inp, self.planner_features)
+        self._last_parts, self._last_record = parts, None
+        if self.explore_return:
+            parts[4][0, TRAVEL_COLUMN] = np.float32(min(inp.explore_return_s, 3600.0) / _TIME_SCALE_S)
+        idx = parts[0]
+        if self._check_n_obs and len(idx) and int(idx.max()) >= self.net.n_obs:  # same cell count, other shape
             raise PolicyError(f"policy's {self.net.encoder} input has {self.net.n_obs} entries; this map needs more")
-        return self._q.q_all(f.obs_index, f.obs_value, f.g, f.cells, f.f)
+        return self._q.q_all(*parts)
 
     def last_allowed(self) -> np.ndarray:
         """Which options of the last :meth:`q_values` input this policy may choose (its mask, if trained with one)."""
-        return allowed_options(self._last_features.f, self.mask_serviced)
+        return allowed_options(self._last_parts[4], self.mask_serviced)
 
     def act(self, inp: ObservationInput, rng: np.random.Generator) -> int:
         q = self.q_values(inp)
         self.last_q_values = q  # the ground station publishes these with each decision
-        # ``ndarray.argmax``/``.any`` rather than ``np.argmax``/``allowed_options``: the same choice, ~2 us
-        # less per decision (the mission's ~800 decisions an episode; docs/BENCHMARKS.md "policy")
-        if not self.mask_serviced or not self._last_features.f[1:, SERVICED_COLUMN].any():
+        # ``ndarray.argmax`` and ``np.count_nonzero`` rather than ``np.argmax``/``allowed_options``: the same
+        # choice, ~3 us less per decision (the mission's ~800 decisions an episode; docs/BENCHMARKS.md "policy")
+        if not self.mask_serviced:
+            return int(q.argmax())
+        f = self._last_parts[4]
+        if not np.count_nonzero(f[1:, SERVICED_COLUMN]):
             return int(q.argmax())  # nothing masked
-        return greedy_action(q, allowed_options(self._last_features.f, True))
+        return greedy_action(q, allowed_options(f, True))
 
 
 def shipped_checkpoint(scenario) -> Path:

@@ -174,22 +174,25 @@ class FastEncoderV2:
         self.pconst = planner_constants(team) if team.planner is not None else None
         self.n_obs = grid.n_obs  # every observation index is below this (coarse cells are clipped onto the map)
 
-    def rows(self, inp: ObservationInput) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+    def rows(self, inp: ObservationInput, pose: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
         """The kernel's inputs: fire, scout and tanker rows as arrays, and whether the service
         column is the planner's bound (tankers with a pose: issue 14's first-point bound,
-        ``policy.durations.planner_bound_nb`` inside the kernel) or the point-mass Case-2 one."""
+        ``policy.durations.planner_bound_nb`` inside the kernel) or the point-mass Case-2 one.
+        ``pose=False``: the tankers' headings are ignored (the rows of the same input with every
+        ``heading_rad`` None, without building that input)."""
         n = len(inp.fires)
         k = len(_FIRE_COLS)  # the kernel reads these columns by position
         a = np.fromiter(itertools.chain.from_iterable(map(_GET, inp.fires)), float, k * n).reshape(n, k)
         sc = np.fromiter(itertools.chain.from_iterable(inp.scouts_e_n), float, 2 * len(inp.scouts_e_n)).reshape(-1, 2)
         tankers = inp.tankers
-        planner = self.pconst is not None and all(t.heading_rad is not None for t in tankers)
+        planner = pose and self.pconst is not None and all(t.heading_rad is not None for t in tankers)
         tk = np.fromiter(itertools.chain.from_iterable(map(_TK_GET if planner else _TK_GET_NO_POSE, tankers)), float,
                          6 * len(tankers)).reshape(-1, 6)
         return a, sc, tk, planner
 
-    def __call__(self, inp: ObservationInput):
-        a, sc, tk, planner = self.rows(inp)
+    def __call__(self, inp: ObservationInput, pose: bool = True):
+        """The network input of ``inp``; ``pose=False``: as if no tanker had a heading (see :meth:`rows`)."""
+        a, sc, tk, planner = self.rows(inp, pose)
         *out, n_search = _encode_v2(a, sc, tk, inp.agent_index, float(inp.t_s), float(inp.explore_progress),
                                     self.fconst, self.iconst, self.pconst if planner else _NO_PLANNER, planner)
         if n_search:  # rare: a tanker's leg needs the heading search (plain Python); the whole column again
