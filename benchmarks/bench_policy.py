@@ -105,6 +105,9 @@ def _prediction(sc, n: int):
 _ACT_PARTS = (
     ("fire / scout / tanker rows from the observation (`FastEncoderV2.rows`)", "policy.relative", "FastEncoderV2",
      "rows"),
+    ("encoder kernel + explore-return feature + Q of all candidates + masked argmax, one compiled call "
+     "(`policy.api._act_kernel`, numba)", "policy.api", None, "_act_kernel"),
+    # the parts below run only where act falls back to q_values (the planner bound's heading search)
     ("encoder kernel incl. the T_UB column (`_encode_v2`, numba)", "policy.relative", None, "_encode_v2"),
     ("explore-return feature (`set_explore_return`)", "policy.sartsa", None, "set_explore_return"),
     ("Q of all candidates (`NumpyQ.q_all`, numba)", "policy.qnet", "NumpyQ", "q_all"),
@@ -334,7 +337,7 @@ def run(quick: bool = False) -> str:
         *(f"| {lab} | {act_parts.net_s(lab, ovh) / n_prof:.4f} "
           f"| {1e6 * act_parts.net_s(lab, ovh) / (act_dec * n_prof):.1f} "
           f"| {act_parts.net_s(lab, ovh) / n_prof / act_net:.0%} |" for lab, *_ in _ACT_PARTS),
-        f"| `act`'s own Python (the checks in `q_values`, `featurize_for`'s lookups, the `Features` record) "
+        f"| `act`'s own Python (the map check, the compiled call's arguments and results) "
         f"| {(act_net - parts_sum):.4f} | {1e6 * (act_net - parts_sum) / act_dec:.1f} "
         f"| {(act_net - parts_sum) / act_net:.0%} |",
         "",

@@ -5,7 +5,9 @@
 A = ``SartsaPolicy.q_values`` / ``act`` as before that round (copied below, commit 115be38): every call checks
 the map's cell count, looks the net's encoder up and compares its map (``featurize_for``), builds a
 ``Features`` record, checks the n_obs guard's condition, and a net trained without the planner's pose gets a
-copy of the input with every tanker's heading None (``dataclasses.replace``). B = this tree's ``SartsaPolicy``.
+copy of the input with every tanker's heading None (``dataclasses.replace``); then the encoder kernel, Q and
+the mask and argmax as separate calls. B = this tree's ``SartsaPolicy`` (``act``: one compiled call,
+``policy.api._act_kernel``).
 Each side loads its own copy of the checkpoint. The inputs are recorded first (greedy episodes of the
 ``paper`` scenario, ``FirefightCore``), then both sides decide on the SAME inputs, episode by episode, A first
 in even blocks and B first in odd ones, CPU thread time of all of one episode's ``act`` calls. Every

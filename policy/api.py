@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numba
 import numpy as np
 import torch
 
@@ -29,8 +30,8 @@ from .encoding import (
     TankerInfo,
     allowed_options,
 )
-from .qnet import FactoredQNet, NumpyQ
-from .relative import ENCODER, CoarseGrid, FastEncoderV2
+from .qnet import FactoredQNet, NumpyQ, _q_all_kernel
+from .relative import _NO_PLANNER, ENCODER, CoarseGrid, FastEncoderV2, _encode_v2
 from .sartsa import CREDITS, Features, featurize_for, greedy_action
 
 __all__ = ["PolicyError", "SartsaPolicy", "load_policy", "shipped_checkpoint", "save_checkpoint", "load_checkpoint",
@@ -104,6 +105,8 @@ class SartsaPolicy:
         self.mask_serviced = bool(tc.get("mask_serviced", False))
         self.explore_return = bool(tc.get("explore_return", False))
         self._q = NumpyQ(net)
+        q = self._q  # the weights, as act's compiled call takes them
+        self._weights = (q.w_obs, q.w_act, q.w_g, q.b1, q.w_f, q.w2, q.b2, q.w3, q.b3)
         self.n_cells = net.n_cells
         self.last_q_values: np.ndarray | None = None
         self._last_parts: tuple | None = None  # the last input's (obs_index, obs_value, g, cells, f)
@@ -133,9 +136,11 @@ class SartsaPolicy:
         inp = ObservationInput(0.0, m, (KnownFire(0, 5.0, 5.0, 100.0, 1.0, 0, False, 0),), ((0.0, 0.0),),
                                (TankerInfo(-300.0, -100.0, 0.0, 1, heading_rad=heading, battery_left_s=3000.0),), 0)
         try:
-            self.q_values(inp)
+            self.q_values(inp)  # the encoder and Q kernels (``q_values``: policy.gated)
+            self.act(inp, np.random.default_rng(0))  # act's one compiled call
         except PolicyError:  # a non-square map: the first real decision compiles instead
             pass
+        self.last_q_values = None  # (as before any decision)
 
     def _features(self, inp: ObservationInput):
         return featurize_for(self.net, inp, self.team, self.explore_return)
@@ -176,16 +181,63 @@ class SartsaPolicy:
         return allowed_options(self._last_parts[4], self.mask_serviced)
 
     def act(self, inp: ObservationInput, rng: np.random.Generator) -> int:
+        # One compiled call (``_act_kernel``): the encoder's kernel, the explore-return feature, Q of all
+        # candidates and the (masked) argmax, the same numbers as ``q_values`` + ``argmax`` over the allowed
+        # options (~4 us less per decision than those as separate calls: benchmarks/policy_ab5.py). The
+        # rare input whose planner bound needs the heading search, and a map that needs the n_obs guard,
+        # take that path instead.
+        enc = self._enc
+        if inp.map is not self._enc_map or enc.team is not self.team or self.net._fast_encoder is not enc:
+            enc = self._bind(inp.map)
+        if not self._check_n_obs:
+            a, sc, tk, planner = enc.rows(inp, self.planner_features)
+            explore_return = self.explore_return
+            *parts, n_search, q, choice = _act_kernel(
+                a, sc, tk, inp.agent_index, float(inp.t_s), float(inp.explore_progress), enc.fconst, enc.iconst,
+                enc.pconst if planner else _NO_PLANNER, planner, explore_return,
+                float(inp.explore_return_s) if explore_return else 0.0,
+                SERVICED_COLUMN if self.mask_serviced else -1, *self._weights)
+            if not n_search:
+                self._last_parts, self._last_record = parts, None
+                self.last_q_values = q  # the ground station publishes these with each decision
+                return choice
         q = self.q_values(inp)
-        self.last_q_values = q  # the ground station publishes these with each decision
-        # ``ndarray.argmax`` and ``np.count_nonzero`` rather than ``np.argmax``/``allowed_options``: the same
-        # choice, ~3 us less per decision (the mission's ~800 decisions an episode; docs/BENCHMARKS.md "policy")
-        if not self.mask_serviced:
-            return int(q.argmax())
+        self.last_q_values = q
         f = self._last_parts[4]
-        if not np.count_nonzero(f[1:, SERVICED_COLUMN]):
+        if not self.mask_serviced or not np.count_nonzero(f[1:, SERVICED_COLUMN]):
             return int(q.argmax())  # nothing masked
         return greedy_action(q, allowed_options(f, True))
+
+
+@numba.njit(cache=True)
+def _act_kernel(a, sc, tk, me, t, progress, fc, ic, pc, planner, explore_return, explore_return_s, mask_column,
+                w_obs, w_act, w_g, b1, w_f, w2, b2, w3, b3):
+    """:meth:`SartsaPolicy.act` in one compiled call: ``policy.relative._encode_v2`` (its outputs), then, unless it
+    asks for the heading search (``n_search > 0``: returns Q empty and choice -1), ``set_explore_return``'s
+    feature (``min(s, 3600) / 100`` as float32, Python's ``min``), ``NumpyQ.q_all`` (the same compiled
+    kernel) and the option ``ndarray.argmax`` picks among the allowed ones (``mask_column >= 0``: those with
+    ``f[c, mask_column] == 0``, and explore): the first maximum, or the first NaN, as numpy's argmax of
+    ``np.where(ok, q, -inf)`` (a masked option, -inf there, never beats option 0)."""
+    idx, val, g, rows, f, n_search = _encode_v2(a, sc, tk, me, t, progress, fc, ic, pc, planner)
+    if n_search:
+        return idx, val, g, rows, f, n_search, np.empty(0, dtype=np.float32), -1
+    if explore_return:
+        x = 3600.0 if 3600.0 < explore_return_s else explore_return_s
+        f[0, TRAVEL_COLUMN] = np.float32(x / _TIME_SCALE_S)
+    q = _q_all_kernel(idx, val, g, rows, f, w_obs, w_act, w_g, b1, w_f, w2, b2, w3, b3)
+    best = 0
+    top = q[0]
+    if not np.isnan(top):
+        for c in range(1, q.shape[0]):
+            if mask_column >= 0 and f[c, mask_column] != 0.0:
+                continue
+            v = q[c]
+            if not v <= top:  # larger, or NaN (numpy's argmax: the first NaN wins)
+                best = c
+                top = v
+                if np.isnan(v):
+                    break
+    return idx, val, g, rows, f, n_search, q, best
 
 
 def shipped_checkpoint(scenario) -> Path:

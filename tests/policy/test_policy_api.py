@@ -205,10 +205,10 @@ import numba
 from contracts.scenario import load_scenario
 from policy import load_policy
 from policy.encoding import KnownFire, MapSpec, ObservationInput, TankerInfo
-import planner.dubins, policy.durations, policy.qnet, policy.relative
+import planner.dubins, policy.api, policy.durations, policy.qnet, policy.relative
 
 def compiled():
-    mods = (planner.dubins, policy.durations, policy.qnet, policy.relative)
+    mods = (planner.dubins, policy.api, policy.durations, policy.qnet, policy.relative)
     return {f"{m.__name__}.{k}": len(v.signatures) for m in mods
             for k, v in vars(m).items() if isinstance(v, numba.core.registry.CPUDispatcher)}
 
@@ -229,8 +229,8 @@ print(json.dumps({"before": before, "after": compiled()}))
 
 @pytest.mark.parametrize("scenario", ["demo", "paper"])
 def test_loading_the_shipped_policy_readies_every_kernel_its_first_decision_uses(scenario):
-    """The load-time warm-up covers the decision path (encoder, Q kernel and, for tankers with a
-    pose, the planner's compiled Dubins bound): in a fresh process, the first real decision after
+    """The load-time warm-up covers the decision path (encoder, Q kernel, act's one compiled call and, for
+    tankers with a pose, the planner's compiled Dubins bound): in a fresh process, the first real decision after
     ``load_policy`` adds no compiled signature to any numba kernel (no compile or cache load
     inside the mission's first decision)."""
     import os

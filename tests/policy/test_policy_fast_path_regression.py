@@ -90,3 +90,65 @@ def test_a_map_of_the_same_cell_count_but_another_shape_is_still_refused_when_it
     tall = MapSpec(50, 200, 10.0)  # fewer coarse inputs than the net has: never refused
     inp = ObservationInput(0.0, tall, (KnownFire(0, 450.0, 1900.0, 800.0, 3.0, 0, False),), ((5.0, 5.0),), tankers, 0)
     assert pol.q_values(inp).shape == (2,)
+
+
+def _random_input(rng, m, n_scouts=3):
+    """A decision input with tankers close to the fires (the planner bound's heading search), fires with a
+    drop in flight (the mask), and explore-return times below and above the feature's 3600 s cap."""
+    from policy.encoding import KnownFire, ObservationInput, TankerInfo
+
+    side = m.width_cells * m.cell_size_m
+    fires = tuple(KnownFire(k, float(rng.uniform(0, side)), float(rng.uniform(0, side)), float(rng.uniform(0, 3000)),
+                            float(rng.uniform(0, 80)), int(rng.integers(0, 5)), bool(rng.random() < 0.4),
+                            int(rng.integers(-1, n_scouts)), float(rng.uniform(0, 0.5)), float(rng.uniform(0, 0.2)))
+                  for k in range(int(rng.integers(0, 12))))
+    tankers = []
+    for _ in range(2):
+        near = fires[int(rng.integers(0, len(fires)))] if fires and rng.random() < 0.7 else None
+        e, n = ((near.e_m + rng.uniform(-150, 150), near.n_m + rng.uniform(-150, 150)) if near
+                else (rng.uniform(0, side), rng.uniform(0, side)))
+        tankers.append(TankerInfo(float(e), float(n), float(rng.choice([0.0, rng.uniform(0, 900)])),
+                                  int(rng.integers(0, 3)), float(rng.uniform(0, 2 * np.pi)),
+                                  float(rng.choice([np.inf, rng.uniform(60, 4000)]))))
+    scouts = tuple((float(rng.uniform(0, side)), float(rng.uniform(0, side))) for _ in range(n_scouts))
+    return ObservationInput(float(rng.uniform(0, 20000)), m, fires, scouts, tuple(tankers),
+                            int(rng.integers(0, n_scouts)), float(rng.uniform(0, 1)),
+                            float(rng.choice([rng.uniform(0, 500), rng.uniform(3000, 9000)])))
+
+
+def test_act_is_q_values_and_the_masked_argmax_on_random_inputs():
+    """``SartsaPolicy.act`` (one compiled call, policy.api._act_kernel) against its readable definition:
+    ``q_values`` (its own Q vector), then ``greedy_action`` over ``allowed_options``; every checkpoint kind
+    (mask + explore_return + planner features; planner features only; none), inputs that need the heading
+    search (act's fallback path) among them."""
+    from policy.api import CHECKPOINT_DIR
+    from policy.encoding import MapSpec, allowed_options
+    from policy.sartsa import greedy_action
+
+    rng = np.random.default_rng(5)
+    for ck, name in (("sartsa_paper.pt", "paper"), ("sartsa_demo.pt", "demo"), ("sartsa_paper_v1.pt", "paper")):
+        sc = load_scenario(name)
+        pol = load_policy(str(CHECKPOINT_DIR / ck), sc)
+        m = MapSpec.from_scenario(sc)
+        calls, masked = {"fallback": 0}, 0
+        q_values = pol.q_values
+
+        def counted(inp, q_values=q_values, calls=calls):
+            calls["fallback"] += 1
+            return q_values(inp)
+
+        for _ in range(400):
+            inp = _random_input(rng, m)
+            want_q = q_values(inp)
+            ok = allowed_options(pol._last_features.f, pol.mask_serviced)
+            want = greedy_action(want_q, ok)
+            pol.q_values = counted
+            got = pol.act(inp, rng)
+            del pol.q_values
+            assert got == want and pol.last_q_values.tobytes() == want_q.tobytes(), ck
+            assert pol.last_allowed().tobytes() == ok.tobytes()
+            masked += int(not ok.all())
+        if pol.planner_features:
+            assert calls["fallback"] > 5, (ck, calls)  # the heading search's path was exercised
+        if pol.mask_serviced:
+            assert masked > 100, masked
