@@ -162,8 +162,8 @@ class SartsaPolicy:
         # The same numbers as ``featurize_for`` + ``NumpyQ.q_all`` with the checks below done once per map
         # (``_bind``), the Features record built only when asked for (``_last_features``), and a net trained
         # without the planner's pose reading the tankers as if their headings were None (the encoder's
-        # ``pose=False``) instead of copying them (``dataclasses.replace``): ~3 us less per decision
-        # (benchmarks/policy_ab5.py), every action and Q value bit the same.
+        # ``pose=False``) instead of copying them (``dataclasses.replace``); every Q value bit the same
+        # (benchmarks/policy_ab5.py, benchmarks/policy_record_decisions.py).
         enc = self._enc
         if inp.map is not self._enc_map or enc.team is not self.team or self.net._fast_encoder is not enc:
             enc = self._bind(inp.map)
@@ -183,9 +183,9 @@ class SartsaPolicy:
     def act(self, inp: ObservationInput, rng: np.random.Generator) -> int:
         # One compiled call (``_act_kernel``): the encoder's kernel, the explore-return feature, Q of all
         # candidates and the (masked) argmax, the same numbers as ``q_values`` + ``argmax`` over the allowed
-        # options (~4 us less per decision than those as separate calls: benchmarks/policy_ab5.py). The
-        # rare input whose planner bound needs the heading search, and a map that needs the n_obs guard,
-        # take that path instead.
+        # options. With q_values' once-per-map checks: 28-29 -> 21.5-22 us per decision of the shipped paper
+        # net (benchmarks/policy_ab5.py, CPU time), every action and Q bit the same. The rare input whose
+        # planner bound needs the heading search, and a map that needs the n_obs guard, take that path instead.
         enc = self._enc
         if inp.map is not self._enc_map or enc.team is not self.team or self.net._fast_encoder is not enc:
             enc = self._bind(inp.map)
