@@ -13,17 +13,26 @@ an experiment that was removed after git tag ``experiments-round3`` (encoders ``
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
+import numba
 import numpy as np
 import torch
 
 from .durations import TeamModel
-from .encoding import SERVICED_COLUMN, KnownFire, MapSpec, ObservationInput, TankerInfo, allowed_options
-from .qnet import FactoredQNet, NumpyQ
-from .relative import ENCODER
-from .sartsa import CREDITS, featurize_for, greedy_action
+from .encoding import (
+    _TIME_SCALE_S,
+    SERVICED_COLUMN,
+    TRAVEL_COLUMN,
+    KnownFire,
+    MapSpec,
+    ObservationInput,
+    TankerInfo,
+    allowed_options,
+)
+from .qnet import FactoredQNet, NumpyQ, _q_all_kernel
+from .relative import _NO_PLANNER, ENCODER, CoarseGrid, FastEncoderV2, _encode_v2
+from .sartsa import CREDITS, Features, featurize_for, greedy_action
 
 __all__ = ["PolicyError", "SartsaPolicy", "load_policy", "shipped_checkpoint", "save_checkpoint", "load_checkpoint",
            "DEFAULT_CHECKPOINT", "CHECKPOINT_DIR", "POLICY_NAMES"]
@@ -96,10 +105,25 @@ class SartsaPolicy:
         self.mask_serviced = bool(tc.get("mask_serviced", False))
         self.explore_return = bool(tc.get("explore_return", False))
         self._q = NumpyQ(net)
+        q = self._q  # the weights, as act's compiled call takes them
+        self._weights = (q.w_obs, q.w_act, q.w_g, q.b1, q.w_f, q.w2, q.b2, q.w3, q.b3)
         self.n_cells = net.n_cells
         self.last_q_values: np.ndarray | None = None
-        self._last_features = None
+        self._last_parts: tuple | None = None  # the last input's (obs_index, obs_value, g, cells, f)
+        self._last_record: Features | None = None  # the same as a Features, built when asked for
+        # the encoder q_values uses, the map it was checked for (by identity: the mission and the
+        # environment pass one MapSpec object), and whether that map needs the n_obs guard
+        self._enc: FastEncoderV2 | None = None
+        self._enc_map: MapSpec | None = None
+        self._check_n_obs = False
         self._warm_up()
+
+    @property
+    def _last_features(self) -> Features | None:
+        """The last :meth:`q_values` input's network input (a :class:`policy.sartsa.Features`)."""
+        if self._last_record is None and self._last_parts is not None:
+            self._last_record = Features(*self._last_parts)
+        return self._last_record
 
     def _warm_up(self) -> None:
         """One decision on a made-up input, so that numba loads (or compiles) the encoder and Q kernels now,
@@ -112,38 +136,108 @@ class SartsaPolicy:
         inp = ObservationInput(0.0, m, (KnownFire(0, 5.0, 5.0, 100.0, 1.0, 0, False, 0),), ((0.0, 0.0),),
                                (TankerInfo(-300.0, -100.0, 0.0, 1, heading_rad=heading, battery_left_s=3000.0),), 0)
         try:
-            self.q_values(inp)
+            self.q_values(inp)  # the encoder and Q kernels (``q_values``: policy.gated)
+            self.act(inp, np.random.default_rng(0))  # act's one compiled call
         except PolicyError:  # a non-square map: the first real decision compiles instead
             pass
+        self.last_q_values = None  # (as before any decision)
 
     def _features(self, inp: ObservationInput):
         return featurize_for(self.net, inp, self.team, self.explore_return)
 
-    def q_values(self, inp: ObservationInput) -> np.ndarray:
-        if inp.map.n_cells != self.n_cells:
-            raise PolicyError(f"policy was trained on {self.n_cells} cells, the map has {inp.map.n_cells}")
-        if not self.planner_features and any(tk.heading_rad is not None for tk in inp.tankers):
-            inp = dataclasses.replace(inp, tankers=tuple(dataclasses.replace(tk, heading_rad=None)
-                                                         for tk in inp.tankers))
-        f = self._last_features = self._features(inp)
+    def _bind(self, m: MapSpec) -> FastEncoderV2:
+        """Check map ``m`` and get the net's encoder for it (``featurize_for``'s rule); remember both."""
+        if m.n_cells != self.n_cells:
+            raise PolicyError(f"policy was trained on {self.n_cells} cells, the map has {m.n_cells}")
+        net = self.net
+        enc = getattr(net, "_fast_encoder", None)
+        if enc is None or enc.team is not self.team or (enc.grid.map is not m and enc.grid.map != m):
+            enc = FastEncoderV2(CoarseGrid(m, net.pool_cells), self.team)
+            object.__setattr__(net, "_fast_encoder", enc)  # a plain attribute, not a sub-module or buffer
         # every index is < the encoder's n_obs (policy.relative): look only when the net has fewer inputs
-        if (self.net._fast_encoder.n_obs > self.net.n_obs and len(f.obs_index)
-                and int(f.obs_index.max()) >= self.net.n_obs):  # same cell count, other map shape
+        self._enc, self._enc_map, self._check_n_obs = enc, m, enc.n_obs > net.n_obs
+        return enc
+
+    def q_values(self, inp: ObservationInput) -> np.ndarray:
+        # The same numbers as ``featurize_for`` + ``NumpyQ.q_all`` with the checks below done once per map
+        # (``_bind``), the Features record built only when asked for (``_last_features``), and a net trained
+        # without the planner's pose reading the tankers as if their headings were None (the encoder's
+        # ``pose=False``) instead of copying them (``dataclasses.replace``); every Q value bit the same
+        # (benchmarks/policy_ab5.py, benchmarks/policy_record_decisions.py).
+        enc = self._enc
+        if inp.map is not self._enc_map or enc.team is not self.team or self.net._fast_encoder is not enc:
+            enc = self._bind(inp.map)
+        parts = enc(inp, self.planner_features)
+        self._last_parts, self._last_record = parts, None
+        if self.explore_return:
+            parts[4][0, TRAVEL_COLUMN] = np.float32(min(inp.explore_return_s, 3600.0) / _TIME_SCALE_S)
+        idx = parts[0]
+        if self._check_n_obs and len(idx) and int(idx.max()) >= self.net.n_obs:  # same cell count, other shape
             raise PolicyError(f"policy's {self.net.encoder} input has {self.net.n_obs} entries; this map needs more")
-        return self._q.q_all(f.obs_index, f.obs_value, f.g, f.cells, f.f)
+        return self._q.q_all(*parts)
 
     def last_allowed(self) -> np.ndarray:
         """Which options of the last :meth:`q_values` input this policy may choose (its mask, if trained with one)."""
-        return allowed_options(self._last_features.f, self.mask_serviced)
+        return allowed_options(self._last_parts[4], self.mask_serviced)
 
     def act(self, inp: ObservationInput, rng: np.random.Generator) -> int:
+        # One compiled call (``_act_kernel``): the encoder's kernel, the explore-return feature, Q of all
+        # candidates and the (masked) argmax, the same numbers as ``q_values`` + ``argmax`` over the allowed
+        # options. With q_values' once-per-map checks: 28-29 -> 21.5-22 us per decision of the shipped paper
+        # net (benchmarks/policy_ab5.py, CPU time), every action and Q bit the same. The rare input whose
+        # planner bound needs the heading search, and a map that needs the n_obs guard, take that path instead.
+        enc = self._enc
+        if inp.map is not self._enc_map or enc.team is not self.team or self.net._fast_encoder is not enc:
+            enc = self._bind(inp.map)
+        if not self._check_n_obs:
+            a, sc, tk, planner = enc.rows(inp, self.planner_features)
+            explore_return = self.explore_return
+            *parts, n_search, q, choice = _act_kernel(
+                a, sc, tk, inp.agent_index, float(inp.t_s), float(inp.explore_progress), enc.fconst, enc.iconst,
+                enc.pconst if planner else _NO_PLANNER, planner, explore_return,
+                float(inp.explore_return_s) if explore_return else 0.0,
+                SERVICED_COLUMN if self.mask_serviced else -1, *self._weights)
+            if not n_search:
+                self._last_parts, self._last_record = parts, None
+                self.last_q_values = q  # the ground station publishes these with each decision
+                return choice
         q = self.q_values(inp)
-        self.last_q_values = q  # the ground station publishes these with each decision
-        # ``ndarray.argmax``/``.any`` rather than ``np.argmax``/``allowed_options``: the same choice, ~2 us
-        # less per decision (the mission's ~800 decisions an episode; docs/BENCHMARKS.md "policy")
-        if not self.mask_serviced or not self._last_features.f[1:, SERVICED_COLUMN].any():
+        self.last_q_values = q
+        f = self._last_parts[4]
+        if not self.mask_serviced or not np.count_nonzero(f[1:, SERVICED_COLUMN]):
             return int(q.argmax())  # nothing masked
-        return greedy_action(q, allowed_options(self._last_features.f, True))
+        return greedy_action(q, allowed_options(f, True))
+
+
+@numba.njit(cache=True)
+def _act_kernel(a, sc, tk, me, t, progress, fc, ic, pc, planner, explore_return, explore_return_s, mask_column,
+                w_obs, w_act, w_g, b1, w_f, w2, b2, w3, b3):
+    """:meth:`SartsaPolicy.act` in one compiled call: ``policy.relative._encode_v2`` (its outputs), then, unless it
+    asks for the heading search (``n_search > 0``: returns Q empty and choice -1), ``set_explore_return``'s
+    feature (``min(s, 3600) / 100`` as float32, Python's ``min``), ``NumpyQ.q_all`` (the same compiled
+    kernel) and the option ``ndarray.argmax`` picks among the allowed ones (``mask_column >= 0``: those with
+    ``f[c, mask_column] == 0``, and explore): the first maximum, or the first NaN, as numpy's argmax of
+    ``np.where(ok, q, -inf)`` (a masked option, -inf there, never beats option 0)."""
+    idx, val, g, rows, f, n_search = _encode_v2(a, sc, tk, me, t, progress, fc, ic, pc, planner)
+    if n_search:
+        return idx, val, g, rows, f, n_search, np.empty(0, dtype=np.float32), -1
+    if explore_return:
+        x = 3600.0 if 3600.0 < explore_return_s else explore_return_s
+        f[0, TRAVEL_COLUMN] = np.float32(x / _TIME_SCALE_S)
+    q = _q_all_kernel(idx, val, g, rows, f, w_obs, w_act, w_g, b1, w_f, w2, b2, w3, b3)
+    best = 0
+    top = q[0]
+    if not np.isnan(top):
+        for c in range(1, q.shape[0]):
+            if mask_column >= 0 and f[c, mask_column] != 0.0:
+                continue
+            v = q[c]
+            if not v <= top:  # larger, or NaN (numpy's argmax: the first NaN wins)
+                best = c
+                top = v
+                if np.isnan(v):
+                    break
+    return idx, val, g, rows, f, n_search, q, best
 
 
 def shipped_checkpoint(scenario) -> Path:
