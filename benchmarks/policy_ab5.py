@@ -34,12 +34,15 @@ import torch
 def _before_class():
     from policy.api import PolicyError, SartsaPolicy
     from policy.encoding import SERVICED_COLUMN, allowed_options
-    from policy.sartsa import greedy_action
+    from policy.sartsa import featurize_for, greedy_action
 
     class Before(SartsaPolicy):
         """``SartsaPolicy`` with ``q_values``, ``act`` and ``last_allowed`` as at commit 115be38."""
 
         _last_features = None  # a plain attribute again (shadows this tree's property)
+
+        def _features(self, inp):
+            return featurize_for(self.net, inp, self.team, self.explore_return)
 
         def q_values(self, inp):
             if inp.map.n_cells != self.n_cells:

@@ -29,10 +29,11 @@ from .encoding import (
     ObservationInput,
     TankerInfo,
     allowed_options,
+    set_explore_return,
 )
 from .qnet import FactoredQNet, NumpyQ, _q_all_kernel
-from .relative import _NO_PLANNER, ENCODER, CoarseGrid, FastEncoderV2, _encode_v2
-from .sartsa import CREDITS, Features, featurize_for, greedy_action
+from .relative import _NO_PLANNER, ENCODER, FastEncoderV2, _encode_v2
+from .sartsa import CREDITS, Features, encoder_for, greedy_action
 
 __all__ = ["PolicyError", "SartsaPolicy", "load_policy", "shipped_checkpoint", "save_checkpoint", "load_checkpoint",
            "DEFAULT_CHECKPOINT", "CHECKPOINT_DIR", "POLICY_NAMES"]
@@ -142,20 +143,20 @@ class SartsaPolicy:
             pass
         self.last_q_values = None  # (as before any decision)
 
-    def _features(self, inp: ObservationInput):
-        return featurize_for(self.net, inp, self.team, self.explore_return)
-
     def _bind(self, m: MapSpec) -> FastEncoderV2:
-        """Check map ``m`` and get the net's encoder for it (``featurize_for``'s rule); remember both."""
+        """Check map ``m`` and get the net's encoder for it (``sartsa.encoder_for``); remember both."""
         if m.n_cells != self.n_cells:
             raise PolicyError(f"policy was trained on {self.n_cells} cells, the map has {m.n_cells}")
-        net = self.net
-        enc = getattr(net, "_fast_encoder", None)
-        if enc is None or enc.team is not self.team or (enc.grid.map is not m and enc.grid.map != m):
-            enc = FastEncoderV2(CoarseGrid(m, net.pool_cells), self.team)
-            object.__setattr__(net, "_fast_encoder", enc)  # a plain attribute, not a sub-module or buffer
+        enc = encoder_for(self.net, m, self.team)
         # every index is < the encoder's n_obs (policy.relative): look only when the net has fewer inputs
-        self._enc, self._enc_map, self._check_n_obs = enc, m, enc.n_obs > net.n_obs
+        self._enc, self._enc_map, self._check_n_obs = enc, m, enc.n_obs > self.net.n_obs
+        return enc
+
+    def _encoder(self, inp: ObservationInput) -> FastEncoderV2:
+        """The encoder bound to ``inp.map`` (:meth:`_bind` again only for another map, team or encoder)."""
+        enc = self._enc
+        if inp.map is not self._enc_map or enc.team is not self.team or self.net._fast_encoder is not enc:
+            enc = self._bind(inp.map)
         return enc
 
     def q_values(self, inp: ObservationInput) -> np.ndarray:
@@ -164,13 +165,11 @@ class SartsaPolicy:
         # without the planner's pose reading the tankers as if their headings were None (the encoder's
         # ``pose=False``) instead of copying them (``dataclasses.replace``); every Q value bit the same
         # (benchmarks/policy_ab5.py, benchmarks/policy_record_decisions.py).
-        enc = self._enc
-        if inp.map is not self._enc_map or enc.team is not self.team or self.net._fast_encoder is not enc:
-            enc = self._bind(inp.map)
+        enc = self._encoder(inp)
         parts = enc(inp, self.planner_features)
         self._last_parts, self._last_record = parts, None
         if self.explore_return:
-            parts[4][0, TRAVEL_COLUMN] = np.float32(min(inp.explore_return_s, 3600.0) / _TIME_SCALE_S)
+            set_explore_return(parts[4], inp)
         idx = parts[0]
         if self._check_n_obs and len(idx) and int(idx.max()) >= self.net.n_obs:  # same cell count, other shape
             raise PolicyError(f"policy's {self.net.encoder} input has {self.net.n_obs} entries; this map needs more")
@@ -186,9 +185,7 @@ class SartsaPolicy:
         # options. With q_values' once-per-map checks: 28-29 -> 21.5-22 us per decision of the shipped paper
         # net (benchmarks/policy_ab5.py, CPU time), every action and Q bit the same. The rare input whose
         # planner bound needs the heading search, and a map that needs the n_obs guard, take that path instead.
-        enc = self._enc
-        if inp.map is not self._enc_map or enc.team is not self.team or self.net._fast_encoder is not enc:
-            enc = self._bind(inp.map)
+        enc = self._encoder(inp)
         if not self._check_n_obs:
             a, sc, tk, planner = enc.rows(inp, self.planner_features)
             explore_return = self.explore_return
@@ -257,7 +254,7 @@ def load_policy(spec: str, scenario):
     if s == "myopic-masked":
         return MaskedMyopic()
     if s == "gated" or s.startswith("gated:"):
-        return _gated(s, scenario)
+        return _gated(s, scenario, team)
     if s == "coop":
         return CoopGreedy(team)
     if s.startswith("egreedy:"):
@@ -285,7 +282,7 @@ def _sartsa(path: Path, scenario, team: TeamModel, name: str) -> SartsaPolicy:
     return SartsaPolicy(net, team, meta, name=name)
 
 
-def _gated(spec: str, scenario):
+def _gated(spec: str, scenario, team: TeamModel):
     """``gated`` (the scenario's shipped gated net and gate), ``gated:CHECKPOINT`` (its recorded gate) or
     ``gated:CHECKPOINT:DELTA`` (DELTA reward points)."""
     from .gated import GatedPolicy
@@ -302,7 +299,7 @@ def _gated(spec: str, scenario):
                               "--behaviour myopic")
     else:
         path = Path(parts[1])
-    net = _sartsa(path, scenario, TeamModel.from_scenario(scenario), path.stem)
+    net = _sartsa(path, scenario, team, path.stem)
     if len(parts) == 3:
         try:
             delta = float(parts[2])

@@ -21,6 +21,7 @@ import numpy as np
 
 from .baselines import Myopic
 from .encoding import ObservationInput
+from .sartsa import greedy_action
 
 __all__ = ["GatedPolicy"]
 
@@ -39,7 +40,7 @@ class GatedPolicy:
         self.last_q_values = q  # published with each decision, as for the sartsa policy
         ok = self.net.last_allowed()
         base = Myopic.choose(inp, ok)
-        best = int(np.argmax(np.where(ok, q, -np.inf)))
+        best = greedy_action(q, ok)
         self.decisions += 1
         if q[best] - q[base] > self._delta_q:
             self.changed += 1

@@ -51,8 +51,8 @@ from .relative import (
     relative_observation,
 )
 
-__all__ = ["TrainConfig", "Features", "BEHAVIOURS", "behaviour_choice",
-           "featurize", "featurize_reference", "featurize_for", "make_net", "ReplayBuffer", "ReplayBatch",
+__all__ = ["TrainConfig", "Features", "BEHAVIOURS", "behaviour_choice", "featurize", "featurize_reference",
+           "featurize_for", "encoder_for", "make_net", "ReplayBuffer", "ReplayBatch",
            "Learner", "REWARD_SCALE", "CREDITS", "TARGETS", "choose_action", "greedy_action"]
 
 REWARD_SCALE = 0.01
@@ -161,14 +161,19 @@ def featurize_reference(inp: ObservationInput, team: TeamModel, pool: int | None
     return Features(idx, val, global_features(inp, team, fa), relative_action_rows(inp, grid, fa), f)
 
 
+def encoder_for(net: FactoredQNet, m: MapSpec, team: TeamModel) -> FastEncoderV2:
+    """``net``'s compiled encoder for map ``m`` and ``team``: kept on the net, rebuilt for another map or team."""
+    enc = getattr(net, "_fast_encoder", None)
+    if enc is None or enc.team is not team or (enc.grid.map is not m and enc.grid.map != m):
+        enc = FastEncoderV2(CoarseGrid(m, net.pool_cells), team)
+        object.__setattr__(net, "_fast_encoder", enc)  # a plain attribute, not a sub-module or buffer
+    return enc
+
+
 def featurize_for(net: FactoredQNet, inp: ObservationInput, team: TeamModel,
                   explore_return: bool = False) -> Features:
     """``net``'s input of one decision; ``explore_return``: the net was trained with that feature."""
-    enc = getattr(net, "_fast_encoder", None)
-    if enc is None or enc.team is not team or (enc.grid.map is not inp.map and enc.grid.map != inp.map):
-        enc = FastEncoderV2(CoarseGrid(inp.map, net.pool_cells), team)
-        object.__setattr__(net, "_fast_encoder", enc)  # a plain attribute, not a sub-module or buffer
-    idx, val, g, cells, f = enc(inp)
+    idx, val, g, cells, f = encoder_for(net, inp.map, team)(inp)
     if explore_return:
         set_explore_return(f, inp)
     return Features(idx, val, g, cells, f)
@@ -218,8 +223,8 @@ class ReplayBuffer:
 
     ``data`` (the items, in slot order; change it only through :meth:`add`), ``pos`` and ``rng`` are the
     buffer's state (pickled into ``train_state.pt``). :meth:`sample_batch` reads from a contiguous copy of what
-    the update needs (:class:`_Arena`), built from ``data`` on first use and kept up to date by :meth:`add`; it
-    is never pickled, so the saved state is the same as before the copy existed (``policy.arena``).
+    the update needs (:class:`policy.arena.Arena`), built from ``data`` on first use and kept up to date by
+    :meth:`add`; it is never pickled, so the saved state is the same as before the copy existed (``policy.arena``).
     """
 
     def __init__(self, capacity: int, seed: int):
@@ -386,8 +391,7 @@ class Learner:
         """``sum_a pi(a | o_j) Q*(o_j, a)`` under the epsilon-greedy policy over the allowed options.
 
         The readable form of one item; the update uses :meth:`expected_targets` (the same numbers, bit for bit)."""
-        self._target_np()
-        q = self._np_target.q_all(feats.obs_index, feats.obs_value, feats.g, feats.cells, feats.f).astype(np.float64)
+        q = self._target_np().q_all(feats.obs_index, feats.obs_value, feats.g, feats.cells, feats.f).astype(np.float64)
         ok = allowed_options(feats.f, self.cfg.mask_serviced)
         qa = q[ok]
         return float((1.0 - self.eps) * qa.max() + self.eps * qa.mean())
