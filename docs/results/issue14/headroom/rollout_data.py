@@ -1,6 +1,7 @@
 """Paired rollouts of every option on masked myopic's own states (issue 14; PREREGISTRATION.md here).
 
-    PYTHONPATH=. python docs/results/issue14/headroom/rollout_data.py --worlds 0:40 --out logs/issue14/headroom/part0.pkl
+    PYTHONPATH=. python docs/results/issue14/headroom/rollout_data.py --worlds 0:40 \
+        --out logs/issue14/headroom/part0.pkl
 
 Masked myopic (``myopic-masked``, the strongest policy measured on ``paper``) flies world
 ``WORLD_SEED_BASE + k``. Every ``EVERY``-th of its decisions (offset ``k % EVERY``) with more than one
