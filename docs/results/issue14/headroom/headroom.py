@@ -11,6 +11,9 @@ import sys
 from collections import defaultdict
 
 import numpy as np
+from scipy import stats
+
+REPS_DOF = 3  # rollout_data.REPS - 1
 
 
 def load(paths) -> tuple[list[dict], dict]:
@@ -53,8 +56,8 @@ def report(states: list[dict], meta: dict) -> str:
             sig += 1
             a = s["options"][i]
             own = a > 0 and s["inp"].fires[a - 1].found_by == s["inp"].agent_index
-            kinds[("explore" if a == 0 else ("an own fire" if own else "another scout's fire"))
-                  + " instead of " + ("exploring" if s["base"] == 0 else "its own fire")] += 1
+            kinds[("explore" if a == 0 else ("a younger own fire" if own else "another scout's fire"))
+                  + " instead of " + ("exploring" if s["base"] == 0 else "its oldest own fire")] += 1
         per_world[s["world"]] += every * cross_validated(d)
         early.append(s["t_s"] < 6000.0)
     h = np.array([per_world[w] for w in worlds])
@@ -77,7 +80,41 @@ def report(states: list[dict], meta: dict) -> str:
          "Significant improvements by kind (best option more than 2 SE above masked myopic's choice):", "",
          "| change | states |", "|---|---:|"]
     L += [f"| {k} | {v} |" for k, v in sorted(kinds.items(), key=lambda kv: -kv[1])]
-    return "\n".join(L) + "\n"
+    return "\n".join(L + [""] + post_hoc(states)) + "\n"
+
+
+def post_hoc(states: list[dict]) -> list[str]:
+    """Added after the figures above were seen (not pre-registered): how large are the true advantages?"""
+    y, se2, chance = [], [], []
+    p = stats.t.sf(2.0, REPS_DOF)  # one option's mean passing 2 SE by chance (t law, 4 replicates)
+    for s in states:
+        d = advantages(s)
+        keep = [j for j, a in enumerate(s["options"]) if a != s["base"]]
+        y += list(d[keep].mean(1))
+        se2 += list(d[keep].var(1, ddof=1) / d.shape[1])
+        chance.append(1.0 - (1.0 - p) ** len(keep))
+    y, se2 = np.array(y), np.array(se2)
+    ex = y**2 - se2  # unbiased for the squared true advantage of each (state, option)
+    cv = np.array([cross_validated(advantages(s)) for s in states])
+    return ["## Added after the results (not pre-registered)", "",
+            f"- Each of the {len(y)} (state, option) pairs: mean squared measured advantage {np.mean(y**2):.3f}, "
+            f"of which the replicates' noise (mean SE^2) is {se2.mean():.3f}. The excess, {ex.mean():.3f} "
+            f"(SE {ex.std(ddof=1) / np.sqrt(len(ex)):.3f}) points^2, estimates the mean squared TRUE advantage: "
+            f"an RMS of {np.sqrt(max(ex.mean(), 0.0)):.2f} points per option and state.",
+            f"- The mean advantage of leaving masked myopic's choice is {y.mean():+.3f} "
+            f"(SE {y.std(ddof=1) / np.sqrt(len(y)):.3f}) points: on average the other options are worse.",
+            f"- With 4 replicates a 2-SE pass has the t law with 3 degrees of freedom: by chance alone "
+            f"{np.mean(chance):.1%} of these states would show one (observed above: "
+            f"{np.mean([_passes(s) for s in states]):.1%}). That count is no evidence of improvable states.",
+            f"- Per state, the cross-validated gain is {cv.mean():+.4f} (SE {cv.std(ddof=1) / np.sqrt(len(cv)):.4f}) "
+            "points; the per-episode figure above is this times 15 times the states per world."]
+
+
+def _passes(s: dict) -> bool:
+    d = advantages(s)
+    m, se = d.mean(1), d.std(1, ddof=1) / np.sqrt(d.shape[1])
+    i = int(np.argmax(m))
+    return bool(m[i] > 2 * se[i] and m[i] > 0)
 
 
 if __name__ == "__main__":
