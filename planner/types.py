@@ -63,6 +63,18 @@ def _arr(x, shape) -> np.ndarray:
     return a
 
 
+def _lambda_max(p: np.ndarray) -> float:
+    """``max(lambda_max(p), 0)`` of a symmetric 2x2 ``p`` (its lower triangle, as ``eigvalsh``).
+
+    A diagonal ``p`` with entries in ``(1e-100, 1e100)`` (the usual isotropic velocity prior)
+    takes the larger entry without LAPACK: there ``eigvalsh`` neither rescales nor rotates and
+    returns the diagonal itself, so the value is the same to the bit."""
+    a, b = p[0, 0], p[1, 1]
+    if p[1, 0] == 0.0 and 1e-100 < a < 1e100 and 1e-100 < b < 1e100:
+        return float(b if b > a else a)
+    return float(max(np.linalg.eigvalsh(p)[-1], 0.0))
+
+
 @dataclass(frozen=True, eq=False)
 class LinearGaussianTarget:
     """A constant-velocity Gaussian track in closed form (tests and the policy environment).
@@ -95,16 +107,15 @@ class LinearGaussianTarget:
         s(self, "velocity_m_s", _arr(self.velocity_m_s, (2,)))
         s(self, "position_cov_m2", _arr(self.position_cov_m2, (2, 2)))
         s(self, "velocity_cov", _arr(self.velocity_cov, (2, 2)))
-        pv = np.zeros((2, 2)) if self.pos_vel_cov is None else self.pos_vel_cov
-        s(self, "pos_vel_cov", _arr(pv, (2, 2)))
-        s(self, "param_cov", _arr(np.diag([0.25, 0.25, 0.01]) if self.param_cov is None else self.param_cov, (3, 3)))
-        s(self, "param_process_noise", _arr(np.zeros(3) if self.param_process_noise is None
-                                            else self.param_process_noise, (3,)))
-        s(self, "meas_noise_var", _arr([1e-4, 1e-4, 0.25, 0.25, 0.01] if self.meas_noise_var is None
-                                       else self.meas_noise_var, (5,)))
+        # the defaults are shared read-only arrays (built once, below the class)
+        s(self, "pos_vel_cov", _NO_PV if self.pos_vel_cov is None else _arr(self.pos_vel_cov, (2, 2)))
+        s(self, "param_cov", _PARAM_COV if self.param_cov is None else _arr(self.param_cov, (3, 3)))
+        s(self, "param_process_noise", _NO_PARAM_NOISE if self.param_process_noise is None
+          else _arr(self.param_process_noise, (3,)))
+        s(self, "meas_noise_var", _MEAS_NOISE_VAR if self.meas_noise_var is None else _arr(self.meas_noise_var, (5,)))
         p1 = self.pos_vel_cov + self.pos_vel_cov.T + float(self.process_noise_m2_s) * np.eye(2)
         s(self, "_p1", _arr(p1, (2, 2)))
-        s(self, "_lam_v", float(max(np.linalg.eigvalsh(self.velocity_cov)[-1], 0.0)))
+        s(self, "_lam_v", _lambda_max(self.velocity_cov))
 
     def position_at(self, tau_s: float) -> np.ndarray:
         return self.position_m + self.velocity_m_s * tau_s
@@ -134,6 +145,13 @@ class LinearGaussianTarget:
     def speed_quantile(self, alpha: float) -> float:
         alpha = min(max(float(alpha), 1e-300), 1.0)
         return float(math.hypot(*self.velocity_m_s) + math.sqrt(-2.0 * math.log(alpha) * self._lam_v))
+
+
+#: ``LinearGaussianTarget``'s defaults for the arguments left ``None``.
+_NO_PV = _arr(np.zeros((2, 2)), (2, 2))
+_PARAM_COV = _arr(np.diag([0.25, 0.25, 0.01]), (3, 3))
+_NO_PARAM_NOISE = _arr(np.zeros(3), (3,))
+_MEAS_NOISE_VAR = _arr([1e-4, 1e-4, 0.25, 0.25, 0.01], (5,))
 
 
 @dataclass(frozen=True, eq=False)
