@@ -445,10 +445,12 @@ class FireWorld:
         return grid
 
     def _truth(self, sp: _Spot, t: float) -> SpotTruth:
-        p = sp.position(t)
-        v = sp.velocity(t)
+        # _Spot.position and .velocity, per axis on floats: the same multiply and add
+        (qx, qy), (vx, vy) = sp.q0.tolist(), sp.v.tolist()
+        dt = min(t, sp.t_stop) - sp.born_t
+        moving = t < sp.t_stop
         return SpotTruth(
-            id=sp.id, x_m=float(p[0]), y_m=float(p[1]), vx_m_s=float(v[0]), vy_m_s=float(v[1]),
+            id=sp.id, x_m=qx + vx * dt, y_m=qy + vy * dt, vx_m_s=vx if moving else 0.0, vy_m_s=vy if moving else 0.0,
             intensity_kw_m=sp.intensity(t), initial_intensity_kw_m=sp.initial_intensity,
             r=sp.r, u=sp.u, theta_rad=sp.theta, born_t_s=sp.born_t, parent=sp.parent,
             drops=sp.drops,

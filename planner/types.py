@@ -188,7 +188,7 @@ class TankerState:
             object.__setattr__(self, "home_m", _arr(self.home_m, (2,)))
         if not (0.0 <= self.v_min_m_s <= self.cruise_speed_m_s <= self.v_max_m_s and self.v_max_m_s > 0):
             raise ValueError(f"tanker {self.id}: need 0 <= v_min <= cruise <= v_max, v_max > 0")
-        if not (np.all(np.isfinite(self.position_m)) and math.isfinite(self.heading_rad)):
+        if not (all(map(math.isfinite, self.position_m.tolist())) and math.isfinite(self.heading_rad)):
             raise ValueError(f"tanker {self.id}: position_m and heading_rad must be finite")
         if not (self.min_turn_radius_m and self.min_turn_radius_m > 0 and self.omega_max_rad_s > 0):
             raise ValueError(f"tanker {self.id}: give a positive omega_max_rad_s or min_turn_radius_m")

@@ -340,7 +340,7 @@ def _finite_targets(targets):
     good, skipped = [], []
     for t in targets:
         p, v = np.asarray(t.position_m, dtype=float), np.asarray(t.velocity_m_s, dtype=float)
-        if p.shape == (2,) and v.shape == (2,) and np.all(np.isfinite(p)) and np.all(np.isfinite(v)):
+        if p.shape == (2,) and v.shape == (2,) and all(map(math.isfinite, p.tolist() + v.tolist())):
             good.append(t)
         else:
             skipped.append(int(t.id))

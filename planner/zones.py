@@ -83,10 +83,12 @@ def steiner_zones(points_m, delta_m: float, order=None) -> list[Zone]:
     pts = np.asarray(points_m, dtype=float).reshape(-1, 2)
     n = len(pts)
     order = range(n) if order is None else order
-    # Only points within 2 Delta of a seed can share its zone: find those pairs in one go.
-    dist = np.hypot(pts[:, None, 0] - pts[None, :, 0], pts[:, None, 1] - pts[None, :, 1])
-    ii, jj = np.nonzero(dist <= 2.0 * delta_m * (1.0 + _EPS))
-    starts = np.searchsorted(ii, np.arange(n + 1))
+    # Only points within 2 Delta of a seed can share its zone: find those pairs in one go
+    # (a single point has no one to share with: skip the table).
+    if n > 1:
+        dist = np.hypot(pts[:, None, 0] - pts[None, :, 0], pts[:, None, 1] - pts[None, :, 1])
+        ii, jj = np.nonzero(dist <= 2.0 * delta_m * (1.0 + _EPS))
+        starts = np.searchsorted(ii, np.arange(n + 1))
     free = [True] * n
     plist = pts.tolist()
     zones: list[Zone] = []
@@ -95,8 +97,7 @@ def steiner_zones(points_m, delta_m: float, order=None) -> list[Zone]:
         if not free[s]:
             continue
         free[s] = False
-        near = jj[starts[s]:starts[s + 1]]
-        cand = [int(j) for j in near if free[j]]
+        cand = [int(j) for j in jj[starts[s]:starts[s + 1]] if free[j]] if n > 1 else []
         members = [s]
         c = (plist[s][0], plist[s][1], 0.0)
         if cand:
