@@ -194,7 +194,7 @@ class FireWorld:
         self._spots: dict[int, _Spot] = {}
         self._alive: dict[int, _Spot] = {}  # the live subset of _spots, in the same (id) order
         #: (ids, [q0x q0y vx vy t_stop born_t] rows) of _alive; None after a birth or a death
-        self._alive_cols: tuple[np.ndarray, np.ndarray] | None = None
+        self._alive_cols: tuple[np.ndarray, np.ndarray, list[int]] | None = None
         self._next_id = 0
         self._heap: list[tuple[float, int, int, int, int]] = []  # (t, kind, id, version, seq)
         self._seq = 0
@@ -384,14 +384,15 @@ class FireWorld:
             self._alive_cols = (
                 np.array([sp.id for sp in sps], dtype=int),
                 np.array([(sp.q0[0], sp.q0[1], sp.v[0], sp.v[1], sp.t_stop, sp.born_t) for sp in sps],
-                         dtype=float).reshape(-1, 6))
-        ids, m = self._alive_cols
+                         dtype=float).reshape(-1, 6),
+                list(self._alive))  # the ids again, as ints
+        ids, m, id_list = self._alive_cols
         dt = np.minimum(self.t_s, m[:, 4]) - m[:, 5]  # _Spot.position, over all live spots at once
         xy = np.empty((len(ids), 2))
         xy[:, 0] = m[:, 0] + m[:, 2] * dt
         xy[:, 1] = m[:, 1] + m[:, 3] * dt
         if exclude is not None and len(exclude):
-            keep = np.fromiter((sid not in exclude for sid in ids.tolist()), dtype=bool, count=len(ids))
+            keep = np.fromiter((sid not in exclude for sid in id_list), dtype=bool, count=len(ids))
             return ids[keep], xy[keep]
         return ids.copy(), xy
 

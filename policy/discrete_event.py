@@ -151,6 +151,9 @@ class FirefightCore:
         path = coverage_path(scenario.mission.exploration_pattern, scenario.map.width_cells,
                              scenario.map.height_cells, s.fov_cells)
         self.chunks = split_path(path, max(self.n_scouts, 1), scenario.map.cell_size_m)
+        self._sweep_xy = [ch.xy2.tolist() for ch in self.chunks]  # the same points as floats, for scalar maths
+        # sweep points an explore action can reach within explore_max_s (plus the partial and the next)
+        self._explore_k = int(self.cfg.explore_max_s * self.team.scout_speed_m_s / scenario.map.cell_size_m) + 2
         self.sigma_m = s.altitude_m * s.angle_noise_rad  # one looking-angle measurement, in metres
         n_obs = max(int(s.observe_time_s * self.cfg.obs_rate_hz), 1)
         self.obs_pos_std = self.sigma_m / math.sqrt(n_obs)
@@ -159,6 +162,7 @@ class FirefightCore:
                             if n_obs > 1 else self.cfg.initial_speed_std_m_s)
         self.q_pos = scenario.estimator.q_pos_m2_s
         self._cell_hi = np.array([scenario.map.width_cells - 1, scenario.map.height_cells - 1], dtype=np.int64)
+        self._sweep_cells = [self._cells(ch.xy2) for ch in self.chunks]  # where each sweep point's FOV is
         self.world: FireWorld | None = None
         self.pcfg = PlannerConfig.from_scenario(scenario)
         self.planner_mode = self.cfg.dispatch == "planner"
@@ -240,12 +244,13 @@ class FirefightCore:
     def observation_input(self, agent: int | None = None) -> ObservationInput:
         i = self.current if agent is None else agent
         ch = self.chunks[i]
+        (x, y), (sx, sy) = self._sweep_xy[i][self.ptr[i]], self.scout_pos[i]
         return ObservationInput(
             t_s=self.t, map=self.mapspec, fires=self.known_fires(),
             scouts_e_n=tuple(self.scout_pos),
             tankers=self.tanker_infos(),
             agent_index=i, explore_progress=self.ptr[i] / ch.m,
-            explore_return_s=math.hypot(*(ch.xy2[self.ptr[i]] - self.scout_pos[i])) / self.team.scout_speed_m_s,
+            explore_return_s=math.hypot(x - sx, y - sy) / self.team.scout_speed_m_s,
         )
 
     def _observe(self, spot_id: int, t: float, who: int, pos_std: float, vel_std: float | None) -> None:
@@ -350,23 +355,24 @@ class FirefightCore:
     # ------------------------------------------------------------------ actions
     def _start_explore(self, i: int) -> None:
         ch, p, v = self.chunks[i], self.ptr[i], self.team.scout_speed_m_s
-        k = min(ch.m, int(self.cfg.explore_max_s * v / self.sc.map.cell_size_m) + 2)
+        k = min(ch.m, self._explore_k)
         xy = ch.xy2[p : p + k]
-        d0 = math.hypot(xy[0, 0] - self.scout_pos[i][0], xy[0, 1] - self.scout_pos[i][1])
+        (x0, y0), (sx, sy) = self._sweep_xy[i][p], self.scout_pos[i]
+        d0 = math.hypot(x0 - sx, y0 - sy)
         times = self.t + (d0 + ch.cum2[p : p + k] - ch.cum2[p]) / v
         n_ok = max(int(np.searchsorted(times, self.t + self.cfg.explore_max_s, side="right")), 1)
         xy, times = xy[:n_ok], times[:n_ok]
         ids, q = self.world.positions(exclude=self._by_spot)  # the unknown live spots
         stop, seen = n_ok - 1, ()
         if len(ids):
-            sc_cells, sp_cells = self._cells(xy), self._cells(q)
+            sc_cells, sp_cells = self._sweep_cells[i][p : p + n_ok], self._cells(q)
             r = self.fov // 2
             inside = (np.abs(sc_cells[:, None, 0] - sp_cells[None, :, 0]) <= r) & (
                 np.abs(sc_cells[:, None, 1] - sp_cells[None, :, 1]) <= r)
             hit = inside & (self.rng.random(inside.shape) < self.sc.scouts.detection_probability)
-            rows = np.flatnonzero(hit.any(axis=1))
-            if len(rows):
-                stop = int(rows[0])
+            first = np.flatnonzero(hit)  # row-major: the first hit lies in the first row with one
+            if len(first):
+                stop = int(first[0]) // hit.shape[1]
                 seen = tuple(int(s) for s in ids[hit[stop]])
         self.scout_pos[i] = (float(xy[stop, 0]), float(xy[stop, 1]))
         self.ptr[i] = (p + stop + 1) % ch.m
@@ -525,7 +531,8 @@ class FirefightCore:
     def _cells(self, xy: np.ndarray) -> np.ndarray:
         """Integer ``(ix, iy)`` cells of ENU points, clipped onto the map (the FOV is counted in cells)."""
         m = self.sc.map
-        c = np.floor(np.asarray(xy, dtype=float) / m.cell_size_m).astype(np.int64)
+        # truncation instead of floor: the two differ only below 0, which the clip maps to 0 either way
+        c = (np.asarray(xy, dtype=float) / m.cell_size_m).astype(np.int64)
         return np.minimum(np.maximum(c, 0), self._cell_hi)
 
     def _intercept(self, tk: _Tanker, tr: _Track, t: float):
