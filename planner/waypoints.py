@@ -30,7 +30,7 @@ import math
 import numpy as np
 
 from planner import bounds
-from planner.dubins import dubins_length, dubins_to_point
+from planner.dubins import _length_nb_d, dubins_length, dubins_to_point
 from planner.scanning import first_unreachable
 from planner.teb import zone_teb
 from planner.types import DropPoint, PlannerConfig, TankerState, WaypointPlan
@@ -82,29 +82,45 @@ def free_leg(pose, x: float, y: float, radius_m: float, run_in_m: float, fix=Non
     leg = leg_length(pose, x, y, h, radius_m, run_in_m)
     if leg <= length + 1e-6 * max(1.0, length):
         return None, h
+    leg_at = _run_in_legs(pose, x, y, radius_m, run_in_m)
     if hint is not None:
-        g = min((leg, h), _refine(pose, x, y, hint, radius_m, run_in_m))[1]
+        g = min((leg, h), _refine(leg_at, hint))[1]
         return g, g
-    grid = [leg_length(pose, x, y, g, radius_m, run_in_m) for g in _GRID]
+    grid = [leg_at(g) for g in _GRID]
     best = (leg, h)
     n = len(grid)
     minima = [k for k in range(n) if grid[k] <= grid[k - 1] and grid[k] <= grid[(k + 1) % n]]
     for k in sorted(minima, key=grid.__getitem__)[:2]:  # the length is multimodal in the heading
-        best = min(best, _refine(pose, x, y, _GRID[k], radius_m, run_in_m))
+        best = min(best, _refine(leg_at, _GRID[k]))
     return best[1], best[1]
 
 
-def _refine(pose, x: float, y: float, g0: float, radius_m: float, run_in_m: float) -> tuple[float, float]:
-    """Golden-section search for the best heading within one grid step of ``g0``."""
+def _run_in_legs(pose, x: float, y: float, radius_m: float, run_in_m: float):
+    """``h -> leg_length(pose, x, y, h, radius_m, run_in_m)`` for a run-in (``run_in_m > 0``): the
+    same operations as ``leg_length`` and ``dubins_length``, with the start pose and the radius
+    converted once and one call layer instead of three (a heading search makes ~80 calls)."""
+    x0, y0, h0 = float(pose[0]), float(pose[1]), float(pose[2])
+    r, run = float(radius_m), run_in_m
+
+    def leg_at(h) -> float:
+        gx, gy = float(x - run * math.sin(h)), float(y - run * math.cos(h))
+        return _length_nb_d(x0, y0, h0, gx, gy, float(h), math.hypot(gx - x0, gy - y0), r) + run
+
+    return leg_at
+
+
+def _refine(leg_at, g0: float) -> tuple[float, float]:
+    """Golden-section search for the best heading within one grid step of ``g0`` (``leg_at``:
+    heading -> leg length, from ``_run_in_legs``)."""
     lo, hi = g0 - _STEP, g0 + _STEP
     for _ in range(10):
         a, b = hi - _PHI * (hi - lo), lo + _PHI * (hi - lo)
-        if leg_length(pose, x, y, a, radius_m, run_in_m) < leg_length(pose, x, y, b, radius_m, run_in_m):
+        if leg_at(a) < leg_at(b):
             hi = b
         else:
             lo = a
     cands = [g0 % _TWO_PI, (0.5 * (lo + hi)) % _TWO_PI]
-    return min((leg_length(pose, x, y, g, radius_m, run_in_m), g) for g in cands)
+    return min((leg_at(g), g) for g in cands)
 
 
 class _Problem:
