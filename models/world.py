@@ -388,9 +388,7 @@ class FireWorld:
                 list(self._alive))  # the ids again, as ints
         ids, m, id_list = self._alive_cols
         dt = np.minimum(self.t_s, m[:, 4]) - m[:, 5]  # _Spot.position, over all live spots at once
-        xy = np.empty((len(ids), 2))
-        xy[:, 0] = m[:, 0] + m[:, 2] * dt
-        xy[:, 1] = m[:, 1] + m[:, 3] * dt
+        xy = m[:, 0:2] + m[:, 2:4] * dt[:, None]
         if exclude is not None and len(exclude):
             keep = np.fromiter((sid not in exclude for sid in id_list), dtype=bool, count=len(ids))
             return ids[keep], xy[keep]

@@ -366,9 +366,8 @@ class FirefightCore:
         stop, seen = n_ok - 1, ()
         if len(ids):
             sc_cells, sp_cells = self._sweep_cells[i][p : p + n_ok], self._cells(q)
-            r = self.fov // 2
-            inside = (np.abs(sc_cells[:, None, 0] - sp_cells[None, :, 0]) <= r) & (
-                np.abs(sc_cells[:, None, 1] - sp_cells[None, :, 1]) <= r)
+            near = np.abs(sc_cells[:, None, :] - sp_cells[None, :, :]) <= self.fov // 2  # per axis
+            inside = near[:, :, 0] & near[:, :, 1]
             hit = inside & (self.rng.random(inside.shape) < self.sc.scouts.detection_probability)
             first = np.flatnonzero(hit)  # row-major: the first hit lies in the first row with one
             if len(first):
@@ -515,8 +514,8 @@ class FirefightCore:
             ids, q = self.world.positions()
             if not len(ids):
                 return
-            here = np.asarray(self.scout_pos[i], dtype=float)
-            near = np.hypot(q[:, 0] - here[0], q[:, 1] - here[1]) <= 0.5 * self.pcfg.fov_width_m
+            he, hn = self.scout_pos[i]
+            near = np.hypot(q[:, 0] - he, q[:, 1] - hn) <= 0.5 * self.pcfg.fov_width_m
             for sid in ids[near]:
                 self._observe(int(sid), t, i, self.obs_pos_std, self.obs_vel_std)
             return
