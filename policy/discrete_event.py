@@ -236,10 +236,10 @@ class FirefightCore:
     def tanker_infos(self) -> tuple[TankerInfo, ...]:
         if not self.planner_mode:
             return tuple(TankerInfo(tk.e, tk.n, tk.free_at, tk.loads) for tk in self.tankers)
-        bat = self.sc.tankers.battery_s
-        return tuple(TankerInfo(tk.e, tk.n, max(tk.free_at, self.t) + self._lead_s, tk.loads, tk.heading,
-                                bat - (max(tk.free_at, self.t) + self._lead_s - tk.launched_at))
-                     for tk in self.tankers)
+        bat, t, lead = self.sc.tankers.battery_s, self.t, self._lead_s
+        starts = [max(tk.free_at, t) + lead for tk in self.tankers]
+        return tuple(TankerInfo(tk.e, tk.n, s, tk.loads, tk.heading, bat - (s - tk.launched_at))
+                     for tk, s in zip(self.tankers, starts))
 
     def observation_input(self, agent: int | None = None) -> ObservationInput:
         i = self.current if agent is None else agent
