@@ -36,7 +36,7 @@ __all__ = [
 
 
 def _finite(*xs) -> bool:
-    return all(math.isfinite(x) for x in xs)
+    return all(map(math.isfinite, xs))
 
 
 def _time(x: float | None) -> float | None:

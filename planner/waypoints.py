@@ -301,7 +301,8 @@ class _Problem:
         if cfg.case != 1:
             zetas = np.array([self.zeta(z) for z in route])
             cs = np.vstack([self.tanker.position_m.reshape(1, 2), self.centres[route]])
-            chain = bounds.case2_bounds(np.hypot(*np.diff(cs, axis=0).T), over, zetas, self.v, self.delay_s)
+            d = cs[1:] - cs[:-1]  # np.diff
+            chain = bounds.case2_bounds(np.hypot(d[:, 0], d[:, 1]), over, zetas, self.v, self.delay_s)
             if chain is None:
                 return "no_bound", None
             arr = np.maximum(chain, arr)
