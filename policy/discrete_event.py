@@ -360,7 +360,7 @@ class FirefightCore:
         (x0, y0), (sx, sy) = self._sweep_xy[i][p], self.scout_pos[i]
         d0 = math.hypot(x0 - sx, y0 - sy)
         times = self.t + (d0 + ch.cum2[p : p + k] - ch.cum2[p]) / v
-        n_ok = max(int(np.searchsorted(times, self.t + self.cfg.explore_max_s, side="right")), 1)
+        n_ok = max(int(times.searchsorted(self.t + self.cfg.explore_max_s, side="right")), 1)
         xy, times = xy[:n_ok], times[:n_ok]
         ids, q = self.world.positions(exclude=self._by_spot)  # the unknown live spots
         stop, seen = n_ok - 1, ()
@@ -369,7 +369,7 @@ class FirefightCore:
             near = np.abs(sc_cells[:, None, :] - sp_cells[None, :, :]) <= self.fov // 2  # per axis
             inside = near[:, :, 0] & near[:, :, 1]
             hit = inside & (self.rng.random(inside.shape) < self.sc.scouts.detection_probability)
-            first = np.flatnonzero(hit)  # row-major: the first hit lies in the first row with one
+            first = hit.ravel().nonzero()[0]  # np.flatnonzero; row-major: the first hit is in the first row with one
             if len(first):
                 stop = int(first[0]) // hit.shape[1]
                 seen = tuple(int(s) for s in ids[hit[stop]])
