@@ -193,7 +193,7 @@ class FireWorld:
         self.t_s = 0.0
         self._spots: dict[int, _Spot] = {}
         self._alive: dict[int, _Spot] = {}  # the live subset of _spots, in the same (id) order
-        #: (ids, [q0x q0y vx vy t_stop born_t] rows) of _alive; None after a birth or a death
+        #: (ids, [q0x q0y vx vy t_stop born_t] rows, ids as a list) of _alive; None after a birth or a death
         self._alive_cols: tuple[np.ndarray, np.ndarray, list[int]] | None = None
         self._next_id = 0
         self._heap: list[tuple[float, int, int, int, int]] = []  # (t, kind, id, version, seq)
