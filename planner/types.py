@@ -203,16 +203,17 @@ class TankerState:
     @classmethod
     def from_scenario(cls, scenario, id: int, position_m, heading_rad: float, *, loads_remaining: int | None = None,
                       battery_time_left_s: float | None = None, available_at_s: float = 0.0,
-                      home_m=None) -> TankerState:
-        """From ``scenario.tankers``: ``omega = g tan(bank)/v`` and ``R = v^2/(g tan(bank))`` at cruise."""
+                      home_m=None, turn_factor: float = 1.0) -> TankerState:
+        """From ``scenario.tankers``: ``omega = g tan(bank)/v`` and ``R = v^2/(g tan(bank))`` at cruise,
+        the radius times ``turn_factor`` and the rate divided by it (an autopilot's wider turns)."""
         tk = scenario.tankers
         if home_m is None:
             home_m = (scenario.site.airbase_e_m, scenario.site.airbase_n_m)
         return cls(
             id=int(id), position_m=position_m, heading_rad=float(heading_rad),
             v_min_m_s=tk.v_min_m_s, v_max_m_s=tk.v_max_m_s, cruise_speed_m_s=tk.cruise_speed_m_s,
-            omega_max_rad_s=turn_rate_rad_s(tk.cruise_speed_m_s, tk.bank_max_deg),
-            min_turn_radius_m=turn_radius_m(tk.cruise_speed_m_s, tk.bank_max_deg),
+            omega_max_rad_s=turn_rate_rad_s(tk.cruise_speed_m_s, tk.bank_max_deg) / turn_factor,
+            min_turn_radius_m=turn_radius_m(tk.cruise_speed_m_s, tk.bank_max_deg) * turn_factor,
             loads_remaining=tk.capacity_drops if loads_remaining is None else int(loads_remaining),
             battery_time_left_s=tk.battery_s if battery_time_left_s is None else float(battery_time_left_s),
             available_at_s=float(available_at_s), home_m=home_m,

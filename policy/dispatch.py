@@ -23,7 +23,6 @@ Dependency rule: planner <- policy <- mission; nothing here imports ``mission``.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
@@ -104,11 +103,9 @@ def handover_targets(first, candidates, radius_m: float, busy: set[int]) -> list
 def planning_tanker(scenario, tanker_id: int, position_m, heading_rad: float, *, loads_remaining: int,
                     battery_time_left_s: float | None, available_at_s: float) -> planner.TankerState:
     """``planner.TankerState`` with the autopilot's effective turn radius (``L1_TURN_FACTOR``)."""
-    st = planner.TankerState.from_scenario(
+    return planner.TankerState.from_scenario(
         scenario, id=tanker_id, position_m=position_m, heading_rad=heading_rad, loads_remaining=loads_remaining,
-        battery_time_left_s=battery_time_left_s, available_at_s=available_at_s)
-    return dataclasses.replace(st, min_turn_radius_m=st.min_turn_radius_m * L1_TURN_FACTOR,
-                               omega_max_rad_s=st.omega_max_rad_s / L1_TURN_FACTOR)
+        battery_time_left_s=battery_time_left_s, available_at_s=available_at_s, turn_factor=L1_TURN_FACTOR)
 
 
 def dispatch(first, candidates, tankers: list, config: planner.PlannerConfig, now_s: float,
