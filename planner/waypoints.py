@@ -146,11 +146,18 @@ class _Problem:
         self.zones = steiner_zones(pos, config.steiner_delta_m, seeds)
         self.fixed_first = first is not None
         self.centres = np.array([z.centre_m for z in self.zones])
-        label = np.empty(len(targets), dtype=int)
+        # each zone's mean velocity: its members' sum in target order from 0.0 (as np.bincount adds
+        # them up), over their count
+        label = [0] * len(targets)
         for k, z in enumerate(self.zones):
-            label[list(z.members)] = k
-        counts = np.bincount(label, minlength=len(self.zones))
-        self.vel = np.stack([np.bincount(label, vel[:, a], len(self.zones)) for a in (0, 1)], axis=1) / counts[:, None]
+            for i in z.members:
+                label[i] = k
+        sums = [[0.0, 0.0] for _ in self.zones]
+        for (vx, vy), k in zip(vel.tolist(), label):
+            sums[k][0] += vx
+            sums[k][1] += vy
+        self.vel = np.array([[sx / len(z.members), sy / len(z.members)] for (sx, sy), z in zip(sums, self.zones)],
+                            dtype=float).reshape(-1, 2)
         self._zeta: dict[int, float] = {}
         self._times: dict[int, float] = {}  # each zone's last aim time (warm start)
         self._memo: dict = {}
