@@ -87,8 +87,8 @@ def steiner_zones(points_m, delta_m: float, order=None) -> list[Zone]:
     # (a single point has no one to share with: skip the table).
     if n > 1:
         dist = np.hypot(pts[:, None, 0] - pts[None, :, 0], pts[:, None, 1] - pts[None, :, 1])
-        ii, jj = np.nonzero(dist <= 2.0 * delta_m * (1.0 + _EPS))
-        starts = np.searchsorted(ii, np.arange(n + 1))
+        ii, jj = (dist <= 2.0 * delta_m * (1.0 + _EPS)).nonzero()
+        starts = ii.searchsorted(np.arange(n + 1))
     free = [True] * n
     plist = pts.tolist()
     zones: list[Zone] = []
