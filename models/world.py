@@ -193,8 +193,8 @@ class FireWorld:
         self.t_s = 0.0
         self._spots: dict[int, _Spot] = {}
         self._alive: dict[int, _Spot] = {}  # the live subset of _spots, in the same (id) order
-        #: (ids, [q0x q0y vx vy t_stop born_t] rows) of _alive; None after a birth or a death
-        self._alive_cols: tuple[np.ndarray, np.ndarray] | None = None
+        #: (ids, [q0x q0y vx vy t_stop born_t] rows, ids as a list) of _alive; None after a birth or a death
+        self._alive_cols: tuple[np.ndarray, np.ndarray, list[int]] | None = None
         self._next_id = 0
         self._heap: list[tuple[float, int, int, int, int]] = []  # (t, kind, id, version, seq)
         self._seq = 0
@@ -384,14 +384,13 @@ class FireWorld:
             self._alive_cols = (
                 np.array([sp.id for sp in sps], dtype=int),
                 np.array([(sp.q0[0], sp.q0[1], sp.v[0], sp.v[1], sp.t_stop, sp.born_t) for sp in sps],
-                         dtype=float).reshape(-1, 6))
-        ids, m = self._alive_cols
+                         dtype=float).reshape(-1, 6),
+                list(self._alive))  # the ids again, as ints
+        ids, m, id_list = self._alive_cols
         dt = np.minimum(self.t_s, m[:, 4]) - m[:, 5]  # _Spot.position, over all live spots at once
-        xy = np.empty((len(ids), 2))
-        xy[:, 0] = m[:, 0] + m[:, 2] * dt
-        xy[:, 1] = m[:, 1] + m[:, 3] * dt
+        xy = m[:, 0:2] + m[:, 2:4] * dt[:, None]
         if exclude is not None and len(exclude):
-            keep = np.fromiter((sid not in exclude for sid in ids.tolist()), dtype=bool, count=len(ids))
+            keep = np.fromiter((sid not in exclude for sid in id_list), dtype=bool, count=len(ids))
             return ids[keep], xy[keep]
         return ids.copy(), xy
 
@@ -445,10 +444,12 @@ class FireWorld:
         return grid
 
     def _truth(self, sp: _Spot, t: float) -> SpotTruth:
-        p = sp.position(t)
-        v = sp.velocity(t)
+        # _Spot.position and .velocity, per axis on floats: the same multiply and add
+        (qx, qy), (vx, vy) = sp.q0.tolist(), sp.v.tolist()
+        dt = min(t, sp.t_stop) - sp.born_t
+        moving = t < sp.t_stop
         return SpotTruth(
-            id=sp.id, x_m=float(p[0]), y_m=float(p[1]), vx_m_s=float(v[0]), vy_m_s=float(v[1]),
+            id=sp.id, x_m=qx + vx * dt, y_m=qy + vy * dt, vx_m_s=vx if moving else 0.0, vy_m_s=vy if moving else 0.0,
             intensity_kw_m=sp.intensity(t), initial_intensity_kw_m=sp.initial_intensity,
             r=sp.r, u=sp.u, theta_rad=sp.theta, born_t_s=sp.born_t, parent=sp.parent,
             drops=sp.drops,

@@ -63,6 +63,18 @@ def _arr(x, shape) -> np.ndarray:
     return a
 
 
+def _lambda_max(p: np.ndarray) -> float:
+    """``max(lambda_max(p), 0)`` of a symmetric 2x2 ``p`` (its lower triangle, as ``eigvalsh``).
+
+    A diagonal ``p`` with entries in ``(1e-100, 1e100)`` (the usual isotropic velocity prior)
+    takes the larger entry without LAPACK: there ``eigvalsh`` neither rescales nor rotates and
+    returns the diagonal itself, so the value is the same to the bit."""
+    a, b = p[0, 0], p[1, 1]
+    if p[1, 0] == 0.0 and 1e-100 < a < 1e100 and 1e-100 < b < 1e100:
+        return float(b if b > a else a)
+    return float(max(np.linalg.eigvalsh(p)[-1], 0.0))
+
+
 @dataclass(frozen=True, eq=False)
 class LinearGaussianTarget:
     """A constant-velocity Gaussian track in closed form (tests and the policy environment).
@@ -95,16 +107,15 @@ class LinearGaussianTarget:
         s(self, "velocity_m_s", _arr(self.velocity_m_s, (2,)))
         s(self, "position_cov_m2", _arr(self.position_cov_m2, (2, 2)))
         s(self, "velocity_cov", _arr(self.velocity_cov, (2, 2)))
-        pv = np.zeros((2, 2)) if self.pos_vel_cov is None else self.pos_vel_cov
-        s(self, "pos_vel_cov", _arr(pv, (2, 2)))
-        s(self, "param_cov", _arr(np.diag([0.25, 0.25, 0.01]) if self.param_cov is None else self.param_cov, (3, 3)))
-        s(self, "param_process_noise", _arr(np.zeros(3) if self.param_process_noise is None
-                                            else self.param_process_noise, (3,)))
-        s(self, "meas_noise_var", _arr([1e-4, 1e-4, 0.25, 0.25, 0.01] if self.meas_noise_var is None
-                                       else self.meas_noise_var, (5,)))
+        # the defaults are shared read-only arrays (built once, below the class)
+        s(self, "pos_vel_cov", _NO_PV if self.pos_vel_cov is None else _arr(self.pos_vel_cov, (2, 2)))
+        s(self, "param_cov", _PARAM_COV if self.param_cov is None else _arr(self.param_cov, (3, 3)))
+        s(self, "param_process_noise", _NO_PARAM_NOISE if self.param_process_noise is None
+          else _arr(self.param_process_noise, (3,)))
+        s(self, "meas_noise_var", _MEAS_NOISE_VAR if self.meas_noise_var is None else _arr(self.meas_noise_var, (5,)))
         p1 = self.pos_vel_cov + self.pos_vel_cov.T + float(self.process_noise_m2_s) * np.eye(2)
         s(self, "_p1", _arr(p1, (2, 2)))
-        s(self, "_lam_v", float(max(np.linalg.eigvalsh(self.velocity_cov)[-1], 0.0)))
+        s(self, "_lam_v", _lambda_max(self.velocity_cov))
 
     def position_at(self, tau_s: float) -> np.ndarray:
         return self.position_m + self.velocity_m_s * tau_s
@@ -134,6 +145,13 @@ class LinearGaussianTarget:
     def speed_quantile(self, alpha: float) -> float:
         alpha = min(max(float(alpha), 1e-300), 1.0)
         return float(math.hypot(*self.velocity_m_s) + math.sqrt(-2.0 * math.log(alpha) * self._lam_v))
+
+
+#: ``LinearGaussianTarget``'s defaults for the arguments left ``None``.
+_NO_PV = _arr(np.zeros((2, 2)), (2, 2))
+_PARAM_COV = _arr(np.diag([0.25, 0.25, 0.01]), (3, 3))
+_NO_PARAM_NOISE = _arr(np.zeros(3), (3,))
+_MEAS_NOISE_VAR = _arr([1e-4, 1e-4, 0.25, 0.25, 0.01], (5,))
 
 
 @dataclass(frozen=True, eq=False)
@@ -170,7 +188,7 @@ class TankerState:
             object.__setattr__(self, "home_m", _arr(self.home_m, (2,)))
         if not (0.0 <= self.v_min_m_s <= self.cruise_speed_m_s <= self.v_max_m_s and self.v_max_m_s > 0):
             raise ValueError(f"tanker {self.id}: need 0 <= v_min <= cruise <= v_max, v_max > 0")
-        if not (np.all(np.isfinite(self.position_m)) and math.isfinite(self.heading_rad)):
+        if not (all(map(math.isfinite, self.position_m.tolist())) and math.isfinite(self.heading_rad)):
             raise ValueError(f"tanker {self.id}: position_m and heading_rad must be finite")
         if not (self.min_turn_radius_m and self.min_turn_radius_m > 0 and self.omega_max_rad_s > 0):
             raise ValueError(f"tanker {self.id}: give a positive omega_max_rad_s or min_turn_radius_m")
@@ -185,16 +203,17 @@ class TankerState:
     @classmethod
     def from_scenario(cls, scenario, id: int, position_m, heading_rad: float, *, loads_remaining: int | None = None,
                       battery_time_left_s: float | None = None, available_at_s: float = 0.0,
-                      home_m=None) -> TankerState:
-        """From ``scenario.tankers``: ``omega = g tan(bank)/v`` and ``R = v^2/(g tan(bank))`` at cruise."""
+                      home_m=None, turn_factor: float = 1.0) -> TankerState:
+        """From ``scenario.tankers``: ``omega = g tan(bank)/v`` and ``R = v^2/(g tan(bank))`` at cruise,
+        the radius times ``turn_factor`` and the rate divided by it (an autopilot's wider turns)."""
         tk = scenario.tankers
         if home_m is None:
             home_m = (scenario.site.airbase_e_m, scenario.site.airbase_n_m)
         return cls(
             id=int(id), position_m=position_m, heading_rad=float(heading_rad),
             v_min_m_s=tk.v_min_m_s, v_max_m_s=tk.v_max_m_s, cruise_speed_m_s=tk.cruise_speed_m_s,
-            omega_max_rad_s=turn_rate_rad_s(tk.cruise_speed_m_s, tk.bank_max_deg),
-            min_turn_radius_m=turn_radius_m(tk.cruise_speed_m_s, tk.bank_max_deg),
+            omega_max_rad_s=turn_rate_rad_s(tk.cruise_speed_m_s, tk.bank_max_deg) / turn_factor,
+            min_turn_radius_m=turn_radius_m(tk.cruise_speed_m_s, tk.bank_max_deg) * turn_factor,
             loads_remaining=tk.capacity_drops if loads_remaining is None else int(loads_remaining),
             battery_time_left_s=tk.battery_s if battery_time_left_s is None else float(battery_time_left_s),
             available_at_s=float(available_at_s), home_m=home_m,
