@@ -38,27 +38,36 @@ def cross_validated(d: np.ndarray) -> float:
     return 0.5 * (b[int(np.argmax(a))] + a[int(np.argmax(b))])
 
 
+def _best(d: np.ndarray) -> tuple[int, float, float, bool]:
+    """The best option's row, mean advantage and SE, and whether it beats the base by more than 2 SE."""
+    m = d.mean(1)
+    se = d.std(1, ddof=1) / np.sqrt(d.shape[1])
+    i = int(np.argmax(m))
+    return i, m[i], se[i], bool(m[i] > 2 * se[i] and m[i] > 0)
+
+
 def report(states: list[dict], meta: dict) -> str:
     every = meta["every"]
     per_world = defaultdict(float)
     worlds = sorted({s["world"] for s in states})
     best, best_se, sig, n_opt, early = [], [], 0, [], []
     kinds = defaultdict(int)
+    cv, passes = [], []
     for s in states:
         d = advantages(s)
-        m = d.mean(1)
-        se = d.std(1, ddof=1) / np.sqrt(d.shape[1])
-        i = int(np.argmax(m))
-        best.append(m[i])
-        best_se.append(se[i])
+        i, m_i, se_i, passed = _best(d)
+        best.append(m_i)
+        best_se.append(se_i)
         n_opt.append(len(s["options"]))
-        if m[i] > 2 * se[i] and m[i] > 0:
+        passes.append(passed)
+        if passed:
             sig += 1
             a = s["options"][i]
             own = a > 0 and s["inp"].fires[a - 1].found_by == s["inp"].agent_index
             kinds[("explore" if a == 0 else ("a younger own fire" if own else "another scout's fire"))
                   + " instead of " + ("exploring" if s["base"] == 0 else "its oldest own fire")] += 1
-        per_world[s["world"]] += every * cross_validated(d)
+        cv.append(cross_validated(d))
+        per_world[s["world"]] += every * cv[-1]
         early.append(s["t_s"] < 6000.0)
     h = np.array([per_world[w] for w in worlds])
     h_se = h.std(ddof=1) / np.sqrt(len(h))
@@ -80,11 +89,12 @@ def report(states: list[dict], meta: dict) -> str:
          "Significant improvements by kind (best option more than 2 SE above masked myopic's choice):", "",
          "| change | states |", "|---|---:|"]
     L += [f"| {k} | {v} |" for k, v in sorted(kinds.items(), key=lambda kv: -kv[1])]
-    return "\n".join(L + [""] + post_hoc(states)) + "\n"
+    return "\n".join(L + [""] + post_hoc(states, np.array(cv), np.array(passes))) + "\n"
 
 
-def post_hoc(states: list[dict]) -> list[str]:
-    """Added after the figures above were seen (not pre-registered): how large are the true advantages?"""
+def post_hoc(states: list[dict], cv: np.ndarray, passes: np.ndarray) -> list[str]:
+    """Added after the figures above were seen (not pre-registered): how large are the true advantages?
+    ``cv``, ``passes``: per state, the cross-validated gain and the 2-SE pass of :func:`report`."""
     y, se2, chance = [], [], []
     p = stats.t.sf(2.0, REPS_DOF)  # one option's mean passing 2 SE by chance (t law, 4 replicates)
     for s in states:
@@ -95,7 +105,6 @@ def post_hoc(states: list[dict]) -> list[str]:
         chance.append(1.0 - (1.0 - p) ** len(keep))
     y, se2 = np.array(y), np.array(se2)
     ex = y**2 - se2  # unbiased for the squared true advantage of each (state, option)
-    cv = np.array([cross_validated(advantages(s)) for s in states])
     return ["## Added after the results (not pre-registered)", "",
             f"- Each of the {len(y)} (state, option) pairs: mean squared measured advantage {np.mean(y**2):.3f}, "
             f"of which the replicates' noise (mean SE^2) is {se2.mean():.3f}. The excess, {ex.mean():.3f} "
@@ -105,16 +114,9 @@ def post_hoc(states: list[dict]) -> list[str]:
             f"(SE {y.std(ddof=1) / np.sqrt(len(y)):.3f}) points: on average the other options are worse.",
             f"- With 4 replicates a 2-SE pass has the t law with 3 degrees of freedom: by chance alone "
             f"{np.mean(chance):.1%} of these states would show one (observed above: "
-            f"{np.mean([_passes(s) for s in states]):.1%}). That count is no evidence of improvable states.",
+            f"{passes.mean():.1%}). That count is no evidence of improvable states.",
             f"- Per state, the cross-validated gain is {cv.mean():+.4f} (SE {cv.std(ddof=1) / np.sqrt(len(cv)):.4f}) "
             "points; the per-episode figure above is this times 15 times the states per world."]
-
-
-def _passes(s: dict) -> bool:
-    d = advantages(s)
-    m, se = d.mean(1), d.std(1, ddof=1) / np.sqrt(d.shape[1])
-    i = int(np.argmax(m))
-    return bool(m[i] > 2 * se[i] and m[i] > 0)
 
 
 if __name__ == "__main__":

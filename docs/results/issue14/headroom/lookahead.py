@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from rollout_data import REPS, branch  # noqa: E402
+from rollout_data import REPS, allowed_options, branch  # noqa: E402
 
 from contracts.scenario import load_scenario  # noqa: E402
 from policy.baselines import MaskedMyopic  # noqa: E402
@@ -36,7 +36,7 @@ def episode(sc, seed: int, look: bool) -> dict:
     while not core.done:
         inp = core.observation_input()
         a = base = pol.act(inp, rng)
-        opts = [0] + [i for i, f in enumerate(inp.fires, start=1) if not f.being_serviced]
+        opts = allowed_options(inp)
         if look and len(opts) > 1:
             g = [np.mean([branch(core, o, seed, n, r, pol, rng) for r in range(REPS)]) for o in opts]
             a = opts[int(np.argmax(g))]

@@ -35,6 +35,11 @@ EVERY = 15
 REPS = 4
 
 
+def allowed_options(inp) -> list[int]:
+    """Explore (0) and every fire without a drop in flight (the options ``policy.baselines.MaskedMyopic`` allows)."""
+    return [0] + [i for i, f in enumerate(inp.fires, start=1) if not f.being_serviced]
+
+
 def finish(core: FirefightCore, pol, rng) -> float:
     while not core.done:
         core.step(pol.act(core.observation_input(), rng))
@@ -60,7 +65,7 @@ def world_states(sc, k: int) -> list[dict]:
         inp = core.observation_input()
         base = pol.act(inp, rng)
         if n % EVERY == k % EVERY:
-            opts = [0] + [i for i, f in enumerate(inp.fires, start=1) if not f.being_serviced]
+            opts = allowed_options(inp)
             if len(opts) > 1:
                 g = np.array([[branch(core, a, seed, n, r, pol, rng) for r in range(REPS)] for a in opts])
                 out.append({"world_seed": seed, "world": k, "decision": n, "t_s": core.t, "inp": inp,
