@@ -25,11 +25,12 @@ from headroom import advantages, load  # noqa: E402
 from contracts.scenario import load_scenario  # noqa: E402
 from policy.api import CHECKPOINT_DIR, load_checkpoint, load_policy, save_checkpoint  # noqa: E402
 from policy.durations import TeamModel  # noqa: E402
+from policy.qnet import FactoredQNet  # noqa: E402
 from policy.sartsa import _batch, featurize_for  # noqa: E402
 
 BASE_NET = CHECKPOINT_DIR / "gated_paper.pt"
 LR = {"RF": 1e-4, "RS": 1e-3}
-EPOCHS, BATCH_STATES = int(__import__('os').environ.get('FIT_EPOCHS', 100)), 32
+EPOCHS, BATCH_STATES = 100, 32
 
 
 def rows(states, net, team):
@@ -62,6 +63,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--arm", choices=sorted(LR), required=True)
     ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--epochs", type=int, default=EPOCHS, help="(the pre-registered run: 100; fewer to debug)")
     ap.add_argument("parts", nargs="+")
     args = ap.parse_args(argv)
     torch.manual_seed(0)
@@ -97,7 +99,7 @@ def main(argv=None) -> int:
            "held_loss_zero_predictor": zero, "held_loss_unfitted_gated_paper": loss_of(base_net, held),
            "held_noise_floor": float(np.mean(np.concatenate([r[4] for r in held]))), "epochs": []}
     best, best_sd = np.inf, None
-    for ep in range(EPOCHS):
+    for ep in range(args.epochs):
         order = rng.permutation(len(fit))
         tot = 0.0
         for i in range(0, len(order), BATCH_STATES):
@@ -131,8 +133,6 @@ def main(argv=None) -> int:
 
 def make_net_like(ref):
     """A fresh net (seed 0) with ``ref``'s architecture."""
-    from policy.qnet import FactoredQNet
-
     torch.manual_seed(0)
     return FactoredQNet(**ref.arch())
 
