@@ -44,6 +44,18 @@ CANDIDATES: dict[str, dict] = {
     "C6": {**_CLOSE, **_SLOW_TANKER, **_FAST_SCOUT},
     "C7": {**_CLOSE, "tankers.capacity_drops": 2, "tankers.reload_time_s": 300.0},
 }
+_C6 = CANDIDATES["C6"]
+#: Third round (docs/results/issue14/calibration3/PREREGISTRATION.md): C6 with scarcer tankers, in this order.
+CANDIDATES.update({
+    "D1": {**_C6, "tankers.capacity_drops": 2},
+    "D2": {**_C6, "tankers.reload_time_s": 600.0},
+    "D3": {**_C6, "tankers.cruise_speed_m_s": 25.0, "tankers.v_min_m_s": 18.0, "tankers.v_max_m_s": 32.0},
+    "D4": {**_C6, "tankers.cruise_speed_m_s": 20.0, "tankers.v_min_m_s": 15.0, "tankers.v_max_m_s": 25.0},
+    "D5": {**_C6, "scouts.cruise_speed_m_s": 30.0, "scouts.max_speed_m_s": 36.0},
+    "D6": {**_C6, "tankers.run_in_m": 1200.0},
+    "D7": {**_C6, "tankers.capacity_drops": 2, "tankers.reload_time_s": 300.0},
+    "D8": {**_C6, "tankers.capacity_drops": 1},
+})
 SCREEN = ["myopic", "egreedy:0.6", "egreedy:0.8", "egreedy:1", "coop"]
 FULL = ["myopic", "coop", "egreedy:0", "egreedy:0.2", "egreedy:0.4", "egreedy:0.6", "egreedy:0.8", "egreedy:1"]
 
@@ -105,7 +117,7 @@ def criteria(res: dict, share: dict) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m policy.calibrate", description=__doc__.split("\n")[0])
-    ap.add_argument("--candidates", default=",".join(CANDIDATES))
+    ap.add_argument("--candidates", default=",".join(c for c in CANDIDATES if c.startswith("C")))
     ap.add_argument("--trials", type=int, default=12)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--full", action="store_true", help="the whole epsilon sweep (confirmation)")
