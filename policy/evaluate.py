@@ -292,9 +292,19 @@ def sweep_row(job: tuple) -> dict:
     return {"config": label, "overrides": ov, "reward_mean": sp["mean"]["discounted_reward"],
             "reward_std": sp["std"]["discounted_reward"],
             "myopic_reward_mean": my["mean"]["discounted_reward"],
+            **paired_difference(sp["per_trial"]["discounted_reward"], my["per_trial"]["discounted_reward"]),
+            "reward_per_trial": sp["per_trial"]["discounted_reward"],
+            "myopic_reward_per_trial": my["per_trial"]["discounted_reward"],
             "train_s_per_episode": summary["train_s_per_episode"],
             "prediction_s_per_episode": sp["prediction_s_per_episode"],
             "t_extinguish_mean_s": sp["mean"]["t_extinguish_all_s"]}
+
+
+def paired_difference(a, b) -> dict:
+    """Mean and standard error of ``a - b`` over paired trials (the same worlds, in the same order)."""
+    d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
+    se = float(np.std(d, ddof=1) / math.sqrt(len(d))) if len(d) > 1 else float("nan")
+    return {"diff_vs_myopic": float(np.mean(d)), "diff_vs_myopic_se": se}
 
 
 def run_sweep(base_scenario, name: str, trials: int, seed: int, episodes: int, out_dir: Path, quiet: bool,
@@ -348,11 +358,13 @@ def write_sweep_report(sw: dict, out_dir: Path, command: str) -> Path:
          "Each row trains a fresh MA-SARTSA for the configuration (fewer episodes than the shipped "
          "policy when the row says so) and evaluates it greedily; myopic on the same worlds for scale.", "",
          *([_learner_line(sw["train_config"]), ""] if "train_config" in sw else []),
-         "| configuration | MA-SARTSA reward (mean +- std) | myopic reward | time to extinguish [s] "
-         "| training [s/ep] | prediction [s/ep] |", "|---|---|---|---|---|---|"]
+         "| configuration | MA-SARTSA reward (mean +- std) | myopic reward | MA-SARTSA - myopic (paired SE) "
+         "| time to extinguish [s] | training [s/ep] | prediction [s/ep] |", "|---|---|---|---|---|---|---|"]
     for r in sw["rows"]:
+        diff = (f"{r['diff_vs_myopic']:+.2f} ({r['diff_vs_myopic_se']:.2f})" if "diff_vs_myopic" in r
+                else "n/a")  # rows written before the paired difference was recorded
         L.append(f"| {r['config']} | {r['reward_mean']:.2f} +- {r['reward_std']:.2f} | {r['myopic_reward_mean']:.2f} "
-                 f"| {r['t_extinguish_mean_s']:.0f} | {r['train_s_per_episode']:.3f} "
+                 f"| {diff} | {r['t_extinguish_mean_s']:.0f} | {r['train_s_per_episode']:.3f} "
                  f"| {r['prediction_s_per_episode']:.4f} |")
     ref = {"fov": "paper Table II: 69.97 +- 6.12 / 70.38 +- 5.37 / 70.06 +- 7.07; training ~1.8 s/ep, prediction "
                   "0.19-0.36 s/ep",

@@ -131,6 +131,12 @@ def test_sweep_code_path_runs(tmp_path):
     path = write_sweep_report(sw, tmp_path / "new" / "report", "python -m policy.evaluate --sweep fov")
     table = [ln for ln in path.read_text().splitlines() if ln.startswith("| FOV")]
     assert [ln.split(" | ")[0] for ln in table] == ["| FOV 1x1", "| FOV 3x3", "| FOV 5x5"]
+    for r, ln in zip(sw["rows"], table):  # the paired difference against myopic, from the per-trial values
+        d = np.array(r["reward_per_trial"]) - np.array(r["myopic_reward_per_trial"])
+        assert r["diff_vs_myopic"] == pytest.approx(d.mean()) and len(d) == 2
+        assert r["diff_vs_myopic_se"] == pytest.approx(abs(d[0] - d[1]) / 2)  # sd of two values / sqrt(2)
+        assert r["reward_mean"] - r["myopic_reward_mean"] == pytest.approx(r["diff_vs_myopic"])
+        assert f"{r['diff_vs_myopic']:+.2f} ({r['diff_vs_myopic_se']:.2f})" in ln
 
 
 def test_sweep_rows_train_like_a_checkpoint(tmp_path):
