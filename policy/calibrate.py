@@ -123,8 +123,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--full", action="store_true", help="the whole epsilon sweep (confirmation)")
     ap.add_argument("--json", type=Path, required=True)
     args = ap.parse_args(argv)
+    names = [c.strip() for c in args.candidates.split(",") if c.strip()]
+    unknown = [c for c in names if c not in CANDIDATES]
+    if unknown or not names:
+        ap.error(f"unknown candidate(s) {', '.join(unknown) or '(none given)'}; choose from {', '.join(CANDIDATES)}")
+    if args.trials < 2:
+        ap.error("--trials must be at least 2 (the criteria use standard errors)")
     out = json.loads(args.json.read_text()) if args.json.is_file() else {}
-    for name in [c.strip() for c in args.candidates.split(",") if c.strip()]:
+    for name in names:
         sc = load_scenario("paper_v1", **CANDIDATES[name])
         res = evaluate(sc, FULL if args.full else SCREEN, args.trials, args.seed, quiet=True)
         share = service_share(sc, args.trials, args.seed)

@@ -126,3 +126,17 @@ def test_service_share_is_the_median_of_the_plan_logs_ratio():
     assert got["n"] == len(ratios)
     assert math.isclose(got["share"], float(np.median(ratios)), rel_tol=1e-12)
     assert 0.0 < got["share"] <= 1.0
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--candidates", "C3,X9"], "unknown candidate(s) X9"),
+    (["--candidates", ","], "(none given)"),
+    (["--candidates", "C3", "--trials", "1"], "--trials must be at least 2"),
+])
+def test_bad_arguments_are_clear_errors_before_any_run(tmp_path, capsys, argv, message):
+    from policy.calibrate import main
+
+    with pytest.raises(SystemExit) as e:
+        main([*argv, "--json", str(tmp_path / "out.json")])
+    assert e.value.code == 2 and message in capsys.readouterr().err
+    assert not (tmp_path / "out.json").exists()
