@@ -35,7 +35,7 @@ from .dispatch import DURING_SERVICE
 from .parallel import ParallelError, SerialExecutor, add_cli_args, make_executor
 from .rollout import run_policy_episode
 from .sartsa import CREDITS, TrainConfig
-from .stats import compare_groups
+from .stats import compare_groups, paired_mean_se
 
 __all__ = ["EVAL_SEED_BASE", "METRICS", "evaluate", "run_trials", "write_report", "run_sweep", "main", "SWEEPS"]
 
@@ -292,19 +292,23 @@ def sweep_row(job: tuple) -> dict:
     return {"config": label, "overrides": ov, "reward_mean": sp["mean"]["discounted_reward"],
             "reward_std": sp["std"]["discounted_reward"],
             "myopic_reward_mean": my["mean"]["discounted_reward"],
-            **paired_difference(sp["per_trial"]["discounted_reward"], my["per_trial"]["discounted_reward"]),
-            "reward_per_trial": sp["per_trial"]["discounted_reward"],
-            "myopic_reward_per_trial": my["per_trial"]["discounted_reward"],
+            **vs_myopic(sp, my),
             "train_s_per_episode": summary["train_s_per_episode"],
             "prediction_s_per_episode": sp["prediction_s_per_episode"],
             "t_extinguish_mean_s": sp["mean"]["t_extinguish_all_s"]}
 
 
-def paired_difference(a, b) -> dict:
-    """Mean and standard error of ``a - b`` over paired trials (the same worlds, in the same order)."""
-    d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
-    se = float(np.std(d, ddof=1) / math.sqrt(len(d))) if len(d) > 1 else float("nan")
-    return {"diff_vs_myopic": float(np.mean(d)), "diff_vs_myopic_se": se}
+def vs_myopic(learner: dict, myopic: dict) -> dict:
+    """A sweep row's per-trial rewards of the learner and of myopic (``evaluate``'s per-policy results on
+    the same worlds) and their paired difference."""
+    a, b = learner["per_trial"]["discounted_reward"], myopic["per_trial"]["discounted_reward"]
+    diff, se = paired_mean_se(a, b)
+    return {"diff_vs_myopic": diff, "diff_vs_myopic_se": se, "reward_per_trial": a, "myopic_reward_per_trial": b}
+
+
+def sweep_run_dir(work_dir: Path, name: str, label: str) -> Path:
+    """Where a sweep row's training run (checkpoint, metrics) goes."""
+    return work_dir / f"sweep_{name}" / label.replace(" ", "_").replace(",", "")
 
 
 def run_sweep(base_scenario, name: str, trials: int, seed: int, episodes: int, out_dir: Path, quiet: bool,
@@ -321,7 +325,7 @@ def run_sweep(base_scenario, name: str, trials: int, seed: int, episodes: int, o
                               **({"credit": credit} if credit else {}))
     jobs = []
     for label, ov in SWEEPS[name]:
-        run_dir = (work_dir or out_dir) / f"sweep_{name}" / label.replace(" ", "_").replace(",", "")
+        run_dir = sweep_run_dir(work_dir or out_dir, name, label)
         jobs.append((base_scenario.replace(**ov), f"[{name}] {label}", ov, run_dir, cfg, trials, seed,
                      quiet or executor is not None and getattr(executor, "workers", 1) > 1, env))
     rows = (executor or SerialExecutor()).map(sweep_row, jobs)

@@ -79,16 +79,23 @@ def compare_groups(groups: dict[str, list[float]], reference: str, paired: bool 
     return out
 
 
+def paired_mean_se(ref, other) -> tuple[float, float]:
+    """Mean and standard error of ``ref - other`` over paired values (the k-th of each from the same
+    world); the SE is nan for a single pair."""
+    x = np.asarray(ref, dtype=float) - np.asarray(other, dtype=float)
+    return float(x.mean()), float(x.std(ddof=1) / np.sqrt(len(x))) if len(x) > 1 else float("nan")
+
+
 def _paired(ref: np.ndarray, others: dict[str, np.ndarray]) -> dict:
     out, raw = {}, []
     for n, d in others.items():
         if len(d) != len(ref):
             raise ValueError(f"paired comparison needs equal group sizes ({len(ref)} vs {len(d)} for {n})")
         x = ref - d
-        se = float(x.std(ddof=1) / np.sqrt(len(x))) if len(x) > 1 else float("nan")
+        diff, se = paired_mean_se(ref, d)
         _, p_t = _safe(stats.ttest_rel, ref, d) if np.ptp(x) > 0 else (float("nan"), float("nan"))
         _, p_w = _safe(stats.wilcoxon, x) if np.any(x != 0) else (float("nan"), float("nan"))
-        out[n] = {"diff": float(x.mean()), "se": se, "p_t": p_t, "p_wilcoxon_raw": p_w}
+        out[n] = {"diff": diff, "se": se, "p_t": p_t, "p_wilcoxon_raw": p_w}
         raw.append(p_w)
     for n, pa in zip(out, holm([1.0 if np.isnan(p) else p for p in raw])):
         out[n]["p_wilcoxon_holm"] = pa if not np.isnan(out[n]["p_wilcoxon_raw"]) else float("nan")

@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 
 from contracts.scenario import load_scenario
-from policy.evaluate import evaluate, paired_difference, write_sweep_report
+from policy.evaluate import evaluate, sweep_run_dir, vs_myopic, write_sweep_report
 
 
 def main(argv) -> int:
@@ -24,15 +24,13 @@ def main(argv) -> int:
     base = load_scenario("paper")
     for r in sw["rows"]:
         label = r["config"]
-        ck = str(work / f"sweep_{sw['sweep']}" / label.replace(" ", "_").replace(",", "") / "checkpoint.pt")
+        ck = str(sweep_run_dir(work, sw["sweep"], label) / "checkpoint.pt")
         res = evaluate(base.replace(**r["overrides"]), [ck, "myopic"], sw["trials"], sw["seed"], quiet=True)
         sp, my = res["policies"][ck], res["policies"]["myopic"]
         for got, want in ((sp, r["reward_mean"]), (my, r["myopic_reward_mean"])):
             if got["mean"]["discounted_reward"] != want:
                 raise SystemExit(f"{label}: evaluated {got['mean']['discounted_reward']!r}, recorded {want!r}")
-        r.update(paired_difference(sp["per_trial"]["discounted_reward"], my["per_trial"]["discounted_reward"]))
-        r["reward_per_trial"] = sp["per_trial"]["discounted_reward"]
-        r["myopic_reward_per_trial"] = my["per_trial"]["discounted_reward"]
+        r.update(vs_myopic(sp, my))
         print(f"{label}: {r['reward_mean']:.2f} - {r['myopic_reward_mean']:.2f} = "
               f"{r['diff_vs_myopic']:+.2f} (SE {r['diff_vs_myopic_se']:.2f})", flush=True)
     path.write_text(json.dumps(sw, indent=1))
